@@ -1,0 +1,1 @@
+"""How it is rendered: EGL off-screen context, silhouettes/depth/part masks, the projection scorer."""

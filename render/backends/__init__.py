@@ -1,0 +1,1 @@
+"""Scorer backends, one file each: gl, cpu, reference."""

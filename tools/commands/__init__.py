@@ -1,0 +1,1 @@
+"""One module per `gidrmbo` sub-command; each defines `register(subparsers)`."""
