@@ -24,7 +24,8 @@ JOINTS: tuple[str, ...] = (
     "l_hip", "l_knee", "l_ankle",
     "r_hip", "r_knee", "r_ankle",
 )
-PARENT: tuple[int, ...] = (-1, 0, 1, 2, 3, 4, 5, 2, 7, 8, 9, 0, 11, 12, 0, 14, 15)
+# the clavicles hang off the torso (thorax), not the neck, so nodding the head leaves the arms alone
+PARENT: tuple[int, ...] = (-1, 0, 1, 1, 3, 4, 5, 1, 7, 8, 9, 0, 11, 12, 0, 14, 15)
 J = len(JOINTS)
 
 
@@ -119,7 +120,7 @@ class Skeleton:
         off[o["torso"]] = (0, 0, s.pelvis_to_lumbar)
         off[o["neck"]] = (0, 0, s.spine)
         for side, sg in (("l", 1.0), ("r", -1.0)):
-            off[o[f"{side}_clavicle"]] = (0, sg * 25.0 * s.clavicle / 165.0, -s.clavicle_drop)
+            off[o[f"{side}_clavicle"]] = (0, sg * 25.0 * s.clavicle / 165.0, s.spine - s.clavicle_drop)
             off[o[f"{side}_shoulder"]] = (0, sg * s.clavicle, 0)
             off[o[f"{side}_elbow"]] = (0, 0, -s.upper_arm)
             off[o[f"{side}_wrist"]] = (0, 0, -s.forearm)
