@@ -1,0 +1,299 @@
+"""GIDRM (spec 2, paper 3.2): one GPDM + OLS back-mapping per sub-vector, root 0:6 and pose 6:40.
+
+``GIDRM().fit(motions)`` -> ``transform(Y)`` (g: data -> latent) returns ``(X_root, X_pose)``;
+``inverse_transform(X_root, X_pose)`` (f: latent -> data) returns Y (n, 40). Each sub-vector model is
+also reachable on its own (``model.root_``, ``model.pose_``; :class:`SubVectorModel`) because the
+manifold search works on one sub-vector at a time.
+
+Features fed to the GPDM and to the back-mapping (all in one unit per sub-vector, then divided by one
+common scale so the GPDM sees O(1) numbers; per-dimension scales are still learned by W):
+
+- root: ``[x, y, z, L cos(yaw), L sin(yaw), L pitch, L roll]`` in mm, ``L = lever_mm`` (1000 mm,
+  about the pelvis-to-extremity distance, so one radian of heading moves a body point about as far
+  as one metre of travel). The heading enters as (cos, sin): yaw passing +-pi is a smooth step in
+  feature space, so the latent ring cannot tear there; f maps back with ``atan2``. Root position is
+  absolute, as in the paper.
+- pose: the 34 joint angles in radians, unscaled per DOF (a common unit; standardising each DOF would
+  blow small, noisy DOFs up to the weight of the hips and knees).
+
+Saved as one npz (``save``/``load``): a JSON header (format, layout version, settings) plus arrays,
+no pickle.
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from estimator.backmap import OLSBackMap
+from estimator.gpdm import GPDM
+from scenes import layout
+
+FORMAT = "gidrmbo-gidrm"
+FORMAT_VERSION = 1
+SUBVECTORS = ("root", "pose")
+
+
+def root_features(Yr: np.ndarray, lever_mm: float) -> np.ndarray:
+    """Root sub-vectors (n, 6) -> features (n, 7) in mm: position, L cos/sin yaw, L pitch, L roll."""
+    yaw, pitch, roll = Yr[:, 3], Yr[:, 4], Yr[:, 5]
+    return np.column_stack([Yr[:, 0:3], lever_mm * np.cos(yaw), lever_mm * np.sin(yaw),
+                            lever_mm * pitch, lever_mm * roll])
+
+
+def root_from_features(F: np.ndarray, lever_mm: float) -> np.ndarray:
+    """Inverse of :func:`root_features` (yaw by atan2, so the (cos, sin) pair need not be unit)."""
+    return np.column_stack([F[:, 0:3], np.arctan2(F[:, 4], F[:, 3]), F[:, 5] / lever_mm, F[:, 6] / lever_mm])
+
+
+class SubVectorModel:
+    """GPDM + back-mapping for one sub-vector. ``transform`` takes the sub-vector's raw values
+    (root: 6 values mm/rad; pose: 34 radians), ``inverse_transform`` returns them.
+
+    Attributes: ``name``, ``slice``, ``gpdm_``, ``backmap_``, ``X_`` (training latents, (N, q), the ring),
+    ``lengths_`` (frames per training sequence), ``offset_`` / ``scale_`` of the features.
+    """
+
+    def __init__(self, name: str, lever_mm: float = 1000.0):
+        if name not in SUBVECTORS:
+            raise ValueError(f"sub-vector: expected one of {SUBVECTORS}, got {name!r}")
+        self.name, self.lever_mm = name, float(lever_mm)
+        self.slice = layout.ROOT if name == "root" else layout.POSE
+
+    @property
+    def dim(self) -> int:
+        return self.slice.stop - self.slice.start
+
+    def _check_raw(self, Ys) -> tuple[np.ndarray, bool]:
+        Ys = np.asarray(Ys, dtype=np.float64)
+        single = Ys.ndim == 1
+        Ys = np.atleast_2d(Ys)
+        if Ys.shape[1] != self.dim:
+            raise ValueError(f"GIDRM {self.name}: expected ({self.dim},) or (n, {self.dim}) values, got {np.shape(Ys)}")
+        return Ys, single
+
+    def raw_features(self, Ys: np.ndarray) -> np.ndarray:
+        """Unscaled features (root: mm; pose: radians)."""
+        return root_features(Ys, self.lever_mm) if self.name == "root" else Ys
+
+    def features(self, Ys) -> np.ndarray:
+        """Scaled features fed to the GPDM and the back-mapping."""
+        Ys, _ = self._check_raw(Ys)
+        return (self.raw_features(Ys) - self.offset_) / self.scale_
+
+    def from_features(self, F: np.ndarray) -> np.ndarray:
+        R = F * self.scale_ + self.offset_
+        return root_from_features(R, self.lever_mm) if self.name == "root" else R
+
+    def fit(self, seqs: list[np.ndarray], gpdm: GPDM, backmap: OLSBackMap) -> "SubVectorModel":
+        raw = [self.raw_features(s) for s in seqs]
+        allf = np.vstack(raw)
+        self.offset_ = allf.mean(axis=0)
+        rms = float(np.sqrt(np.mean((allf - self.offset_) ** 2)))
+        self.scale_ = rms if rms > 0 else 1.0
+        F = [(r - self.offset_) / self.scale_ for r in raw]
+        self.gpdm_ = gpdm.fit(F)
+        self.backmap_ = backmap.fit(np.vstack(F), self.gpdm_.X_)
+        return self
+
+    @property
+    def X_(self) -> np.ndarray:
+        return self.gpdm_.X_
+
+    @property
+    def lengths_(self) -> np.ndarray:
+        return self.gpdm_.lengths_
+
+    def transform(self, Ys) -> np.ndarray:
+        """g: raw sub-vector values (n, dim) or (dim,) -> latent (n, q) or (q,)."""
+        Ys, single = self._check_raw(Ys)
+        x = self.backmap_.transform(self.features(Ys))
+        return x[0] if single else x
+
+    def inverse_transform(self, X, return_var: bool = False):
+        """f (eq. 6): latent (n, q) or (q,) -> raw sub-vector values (n, dim) or (dim,).
+        With ``return_var`` also the GP predictive variance of the scaled features, (n, n_features)."""
+        X = np.asarray(X, dtype=np.float64)
+        single = X.ndim == 1
+        mean, var = self.gpdm_.predict(np.atleast_2d(X))
+        out = self.from_features(mean)
+        if single:
+            out, var = out[0], var[0]
+        return (out, var) if return_var else out
+
+    def next_latent(self, X) -> np.ndarray:
+        """Mean latent dynamics step x_t -> x_t+1 (for trackers)."""
+        return self.gpdm_.predict_dynamics(X)
+
+    def get_state(self, prefix: str) -> tuple[dict, dict]:
+        gm, ga = self.gpdm_.get_state()
+        bm, ba = self.backmap_.get_state()
+        meta = {"lever_mm": self.lever_mm, "scale": self.scale_, "gpdm": gm, "backmap": bm}
+        arrays = {f"{prefix}.offset": self.offset_}
+        arrays.update({f"{prefix}.gpdm.{k}": v for k, v in ga.items()})
+        arrays.update({f"{prefix}.backmap.{k}": v for k, v in ba.items()})
+        return meta, arrays
+
+    @classmethod
+    def from_state(cls, name: str, meta: dict, arrays: dict) -> "SubVectorModel":
+        m = cls(name, meta["lever_mm"])
+        m.scale_ = float(meta["scale"])
+        m.offset_ = np.asarray(arrays[f"{name}.offset"], np.float64)
+        pick = lambda p: {k[len(p):]: v for k, v in arrays.items() if k.startswith(p)}  # noqa: E731
+        m.gpdm_ = GPDM.from_state(meta["gpdm"], pick(f"{name}.gpdm."))
+        m.backmap_ = OLSBackMap.from_state(meta["backmap"], pick(f"{name}.backmap."))
+        return m
+
+
+def _as_pose_sequences(motions) -> tuple[list[np.ndarray], list[dict]]:
+    """Motions (a Motion, an (n, 40) array, or a list of them) -> list of (n_i, 40) arrays + info."""
+    from scenes.motion import Motion
+
+    if isinstance(motions, (Motion, np.ndarray)):
+        motions = [motions]
+    seqs, info = [], []
+    for i, m in enumerate(motions):
+        if isinstance(m, Motion):
+            seqs.append(m.poses)
+            info.append({"source": m.source, "fps": m.fps, "subject": m.subject, "frames": len(m)})
+        else:
+            P = layout.validate_poses(m, where=f"GIDRM.fit: motion {i}")
+            seqs.append(P)
+            info.append({"source": f"array {i}", "fps": None, "subject": None, "frames": len(P)})
+    if not seqs:
+        raise ValueError("GIDRM.fit: expected at least one motion, got none")
+    return seqs, info
+
+
+class GIDRM:
+    """Gaussian incremental dimension reduction model, scikit-learn style.
+
+    Parameters: ``q`` latent dimension (3, paper); ``balanced`` GPDM; ``kappa``; ``max_iter`` of each
+    GPDM fit; ``epsilon`` / ``rel_epsilon`` / ``width`` / ``width_scale`` of the back-mappings (see
+    :class:`OLSBackMap`; the same relative settings for both sub-vectors); ``lever_mm`` weight of the
+    root angles; ``seed``; ``verbose`` shows tqdm bars.
+
+    Learned: ``root_`` and ``pose_`` (:class:`SubVectorModel`), ``training_`` (one dict per training
+    motion: source, fps, subject, frames).
+    """
+
+    def __init__(self, q: int = 3, balanced: bool = True, kappa: float = 1e3, max_iter: int = 300,
+                 epsilon: float | None = None, rel_epsilon: float = 1e-3, width: float | None = None,
+                 width_scale: float = 0.5, lever_mm: float = 1000.0, seed: int = 0, verbose: bool = False):
+        self.q, self.balanced, self.kappa, self.max_iter = q, balanced, kappa, max_iter
+        self.epsilon, self.rel_epsilon, self.width, self.width_scale = epsilon, rel_epsilon, width, width_scale
+        self.lever_mm, self.seed, self.verbose = lever_mm, seed, verbose
+
+    def get_params(self) -> dict:
+        return {k: getattr(self, k) for k in ("q", "balanced", "kappa", "max_iter", "epsilon", "rel_epsilon",
+                                                "width", "width_scale", "lever_mm", "seed", "verbose")}
+
+    def fit(self, motions) -> "GIDRM":
+        """Fit both sub-vector models to one or more motions (Motion or (n, 40) arrays, time order)."""
+        seqs, self.training_ = _as_pose_sequences(motions)
+        for name in SUBVECTORS:
+            sub = SubVectorModel(name, self.lever_mm)
+            gp = GPDM(q=self.q, balanced=self.balanced, kappa=self.kappa, max_iter=self.max_iter, seed=self.seed,
+                      verbose=self.verbose)
+            bm = OLSBackMap(epsilon=self.epsilon, width=self.width, rel_epsilon=self.rel_epsilon,
+                            width_scale=self.width_scale)
+            sub.fit([s[:, sub.slice] for s in seqs], gp, bm)
+            setattr(self, f"{name}_", sub)
+        return self
+
+    def _check(self):
+        if not hasattr(self, "pose_"):
+            raise RuntimeError("GIDRM: call fit() (or GIDRM.load) first")
+
+    def transform(self, Y) -> tuple[np.ndarray, np.ndarray]:
+        """g: poses (n, 40) or (40,) -> (X_root, X_pose), each (n, q) (or (q,) for one pose)."""
+        self._check()
+        single = np.ndim(Y) == 1
+        Y = layout.validate_poses(Y, where="GIDRM.transform")
+        xr, xp = self.root_.transform(Y[:, layout.ROOT]), self.pose_.transform(Y[:, layout.POSE])
+        return (xr[0], xp[0]) if single else (xr, xp)
+
+    def inverse_transform(self, X_root, X_pose) -> np.ndarray:
+        """f: latents (n, q) each (or (q,)) -> poses (n, 40) (or (40,))."""
+        self._check()
+        single = np.ndim(X_root) == 1 and np.ndim(X_pose) == 1
+        yr = np.atleast_2d(self.root_.inverse_transform(np.atleast_2d(X_root)))
+        yp = np.atleast_2d(self.pose_.inverse_transform(np.atleast_2d(X_pose)))
+        if len(yr) != len(yp):
+            raise ValueError(f"GIDRM.inverse_transform: {len(yr)} root latents but {len(yp)} pose latents")
+        Y = np.hstack([yr, yp])
+        return Y[0] if single else Y
+
+    def reconstruct(self, Y) -> np.ndarray:
+        """f(g(y)) for poses (n, 40)."""
+        return self.inverse_transform(*self.transform(Y))
+
+    # --- one-file save / load -------------------------------------------------------------------
+    def save(self, path) -> None:
+        """Write the fitted model to one .npz (JSON header + arrays, no pickle); atomic replace."""
+        self._check()
+        path = Path(path)
+        header = {"format": FORMAT, "format_version": FORMAT_VERSION, "layout_version": layout.LAYOUT_VERSION,
+                  "params": self.get_params(), "training": self.training_, "sub": {}}
+        arrays = {}
+        for name in SUBVECTORS:
+            meta, arr = getattr(self, f"{name}_").get_state(name)
+            header["sub"][name] = meta
+            arrays.update(arr)
+        tmp = path.with_name(path.name + ".tmp.npz")
+        np.savez_compressed(tmp, header=np.array(json.dumps(header)), **arrays)
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path) -> "GIDRM":
+        path = Path(path)
+        if not path.exists():
+            raise FileNotFoundError(f"{path}: no such GIDRM model file")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                header = json.loads(str(z["header"]))
+                arrays = {k: z[k] for k in z.files if k != "header"}
+        except (KeyError, ValueError, OSError, json.JSONDecodeError) as e:
+            raise ValueError(f"{path}: not a GIDRM model npz (needs a JSON 'header' array): {e}") from None
+        if not isinstance(header, dict) or header.get("format") != FORMAT:
+            raise ValueError(f"{path}: header field 'format' is {header.get('format') if isinstance(header, dict) else None!r}, "
+                             f"expected {FORMAT!r} (train one with `gidrmbo train`)")
+        if header.get("layout_version") != layout.LAYOUT_VERSION:
+            raise ValueError(f"{path}: header field 'layout_version' is {header.get('layout_version')!r}, this code "
+                             f"uses layout {layout.LAYOUT_VERSION!r}; retrain the model")
+        if header.get("format_version") != FORMAT_VERSION:
+            raise ValueError(f"{path}: header field 'format_version' is {header.get('format_version')!r}, expected "
+                             f"{FORMAT_VERSION}")
+        try:
+            m = cls(**header["params"])
+            m.training_ = header["training"]
+            for name in SUBVECTORS:
+                setattr(m, f"{name}_", SubVectorModel.from_state(name, header["sub"][name], arrays))
+        except KeyError as e:
+            raise ValueError(f"{path}: GIDRM model is missing field or array {e.args[0]!r}") from None
+        return m
+
+
+def gait_period(Y, min_frames: int = 10, max_frames: int | None = None) -> int:
+    """Dominant period (frames) of a pose sequence (n, 40) by autocorrelation of the centred pose
+    sub-vector: the first local peak at least 0.8 times the highest one (lags >= min_frames)."""
+    P = layout.validate_poses(Y)[:, layout.POSE]
+    P = P - P.mean(axis=0)
+    n = len(P)
+    max_frames = max_frames or n // 2
+    if max_frames <= min_frames:
+        raise ValueError(f"gait_period: need more than {2 * min_frames} frames, got {n}")
+    F = np.fft.rfft(P, n=2 * n, axis=0)
+    ac = np.fft.irfft(np.abs(F) ** 2, axis=0)[:n].sum(axis=1)
+    ac = ac / np.arange(n, 0, -1)  # unbiased
+    ac /= ac[0]
+    lags = np.arange(1, max_frames + 1)
+    seg = ac[lags]
+    loc_max = [i for i in range(1, len(seg) - 1) if seg[i] >= seg[i - 1] and seg[i] > seg[i + 1]
+               and lags[i] >= min_frames]
+    if not loc_max:
+        raise ValueError(f"gait_period: no periodic structure found in {n} frames")
+    top = max(seg[i] for i in loc_max)
+    return int(lags[next(i for i in loc_max if seg[i] >= 0.8 * top)])  # first peak near the highest

@@ -1,0 +1,124 @@
+"""GPDM: analytic gradients vs finite differences, sequence handling, ring learning, prediction."""
+import numpy as np
+import pytest
+
+from estimator import kernels as kr
+from estimator.gpdm import GPDM, dynamics_indices, objective
+
+
+def _problem(seed=0, lengths=(9, 7), q=3, D=5):
+    rng = np.random.default_rng(seed)
+    N = sum(lengths)
+    Y = rng.standard_normal((N, D))
+    Y -= Y.mean(axis=0)
+    X = rng.standard_normal((N, q))
+    lb = np.log([1.3, 50.0])
+    la = np.log([0.8, 1.2, 0.3, 40.0])
+    lw = np.log(rng.uniform(0.5, 2.0, D))
+    return X, lb, la, lw, Y, list(lengths)
+
+
+def _numeric(args, idx, Y, lengths, lam, h=1e-6):
+    base = args[idx]
+    out = np.zeros_like(base)
+    for i in np.ndindex(base.shape):
+        vals = []
+        for sgn in (1, -1):
+            a = [x.copy() for x in args]
+            a[idx][i] += sgn * h
+            vals.append(objective(*a, Y, lengths, lam)[0])
+        out[i] = (vals[0] - vals[1]) / (2 * h)
+    return out
+
+
+@pytest.mark.parametrize("balanced", [False, True])
+@pytest.mark.parametrize("group,idx", [("X", 0), ("log_beta", 1), ("log_alpha", 2), ("log_w", 3)])
+def test_gradients_match_central_differences(balanced, group, idx):
+    X, lb, la, lw, Y, lengths = _problem()
+    lam = Y.shape[1] / X.shape[1] if balanced else 1.0
+    L, *grads = objective(X, lb, la, lw, Y, lengths, lam)
+    num = _numeric([X, lb, la, lw], idx, Y, lengths, lam)
+    rel = np.linalg.norm(grads[idx] - num) / np.linalg.norm(num)
+    assert rel < 1e-5, f"{group}: relative gradient error {rel:.2e}"
+
+
+def test_dynamics_never_link_sequences():
+    ins, outs, firsts = dynamics_indices([4, 3, 1, 2])
+    pairs = set(zip(ins.tolist(), outs.tolist()))
+    assert pairs == {(0, 1), (1, 2), (2, 3), (4, 5), (5, 6), (8, 9)}
+    assert firsts.tolist() == [0, 4, 7, 8]
+    # the objective of two sequences differs from the same frames as one sequence (the link 8->9 is gone)
+    X, lb, la, lw, Y, _ = _problem()
+    assert objective(X, lb, la, lw, Y, [9, 7], 1.0)[0] != objective(X, lb, la, lw, Y, [16], 1.0)[0]
+
+
+def test_balanced_weight_is_D_over_q():
+    X, lb, la, lw, Y, lengths = _problem()
+    L1 = objective(X, lb, la, lw, Y, lengths, 1.0)[0]
+    L2 = objective(X, lb, la, lw, Y, lengths, 2.0)[0]
+    L3 = objective(X, lb, la, lw, Y, lengths, 3.0)[0]
+    assert np.isclose(L3 - L2, L2 - L1)  # linear in lam: only the dynamics term is weighted
+
+
+def _circle_data(n=80, D=12, noise=0.02, seed=0, turns=1.0):
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0, 2 * np.pi * turns, n, endpoint=False)
+    Z = np.c_[np.cos(t), np.sin(t), 0.3 * np.cos(2 * t)]
+    Y = np.tanh(Z @ rng.standard_normal((3, D))) + noise * rng.standard_normal((n, D))
+    return Y
+
+
+def test_fit_learns_smooth_ring_and_lowers_objective():
+    Y = _circle_data()
+    m = GPDM(max_iter=80).fit(Y)
+    assert m.X_.shape == (80, 3) and m.w_.shape == (12,) and m.alpha_.shape == (4,) and m.beta_.shape == (2,)
+    # the optimiser moved downhill from the PCA start
+    start = GPDM(max_iter=0).fit(Y)
+    assert m.objective_ < start.objective_
+    steps = np.linalg.norm(np.diff(m.X_, axis=0), axis=1)
+    assert steps.max() < 3 * np.median(steps)
+    # the training data are reproduced by eq. 6 far better than by their mean
+    mean, var = m.predict(m.X_)
+    assert np.mean((mean - Y) ** 2) < 0.05 * np.mean((Y - Y.mean(0)) ** 2)
+    assert var.shape == Y.shape and np.all(var > 0)
+    # variance grows away from the data
+    far = m.X_.mean(0) + 10 * np.abs(m.X_).max()
+    assert m.predict(far)[1].mean() > 5 * var.mean()
+
+
+def test_dynamics_prediction_follows_the_ring():
+    Y = _circle_data(n=60)
+    m = GPDM(max_iter=80).fit(Y)
+    pred = m.predict_dynamics(m.X_[:-1])
+    err = np.linalg.norm(pred - m.X_[1:], axis=1)
+    step = np.median(np.linalg.norm(np.diff(m.X_, axis=0), axis=1))
+    assert np.median(err) < 0.5 * step
+    mean, var = m.predict_dynamics(m.X_[0], return_var=True)
+    assert mean.shape == (3,) and var > 0
+    assert m.simulate(m.X_[0], 5).shape == (6, 3)
+
+
+def test_two_sequences_and_state_roundtrip():
+    Y = _circle_data(n=60)
+    m = GPDM(max_iter=30, balanced=False).fit([Y[:35], Y[35:]])
+    assert m.lengths_.tolist() == [35, 25]
+    meta, arrays = m.get_state()
+    m2 = GPDM.from_state(meta, arrays)
+    x = np.random.default_rng(1).standard_normal((4, 3))
+    np.testing.assert_allclose(m2.predict(x)[0], m.predict(x)[0])
+    np.testing.assert_allclose(m2.predict_dynamics(x), m.predict_dynamics(x))
+
+
+def test_bad_input_messages():
+    with pytest.raises(ValueError, match="sequence 1 has 4 columns"):
+        GPDM().fit([np.zeros((5, 3)), np.zeros((5, 4))])
+    with pytest.raises(ValueError, match="non-finite"):
+        GPDM().fit(np.full((5, 3), np.nan))
+    with pytest.raises(RuntimeError, match="fit"):
+        GPDM().predict(np.zeros(3))
+
+
+def test_cholesky_jitter_rescues_singular_matrix():
+    K = np.ones((4, 4))  # rank 1
+    L, jitter = kr.cholesky(K)
+    assert jitter > 0 and np.allclose(L @ L.T, K, atol=1e-4)
