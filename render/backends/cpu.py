@@ -1,0 +1,308 @@
+"""Compiled CPU scorer backend: numba rasteriser that counts R, B, H in the same loop as it draws.
+
+Parallel over hypotheses (``prange`` over blocks of hypotheses, scratch buffers per block). Per
+hypothesis: linear-blend skinning of the rest mesh with the (17, 3, 4) bone matrices, projection to
+each view, back-face culling, and rasterisation at pixel centres with the rule a GL rasteriser uses:
+window coordinates snapped to 1/256 px (8 sub-pixel bits), exact integer edge functions and a
+top-left fill convention, so shared edges are drawn once and the result matches ``gl`` to a handful
+of pixels. A per-pixel stamp buffer makes every covered pixel count once per (hypothesis, view),
+whatever the number of overlapping triangles (no depth test is needed for a silhouette).
+
+Triangles that cross the near (100 mm) or far (20 m) plane are clipped in homogeneous coordinates
+like GL does; window coordinates are clamped to +-2**21 px so absurd poses cannot overflow int64.
+"""
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+SUB = 256  # sub-pixel steps per pixel (8 bits, as llvmpipe and most GPUs)
+_CLAMP = float(1 << 29)  # fixed-point clamp, 2**21 px
+
+
+@nb.njit(cache=True, inline="always")
+def _fix(x, w):
+    """Image coordinate (pixel centres at integers) -> fixed-point window coordinate."""
+    f = (x / w + 0.5) * SUB
+    if f > _CLAMP:
+        f = _CLAMP
+    elif f < -_CLAMP:
+        f = -_CLAMP
+    return np.int64(np.floor(f + 0.5))
+
+
+@nb.njit(cache=True)
+def _raster(x0, y0, x1, y1, x2, y2, W, Hh, obs_k, stamp, cur, acc):
+    """Rasterise one triangle (fixed-point window coords); count newly covered pixels into acc[0] (B), acc[1] (H).
+
+    Front faces have negative area in image (u right, v down) coordinates; others are culled.
+    """
+    area = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
+    if area >= 0:
+        return
+    # swap to positive orientation
+    x1, y1, x2, y2 = x2, y2, x1, y1
+    minx = min(x0, min(x1, x2))
+    maxx = max(x0, max(x1, x2))
+    miny = min(y0, min(y1, y2))
+    maxy = max(y0, max(y1, y2))
+    half = SUB // 2
+    # pixel i samples at SUB*i + half
+    i0 = -((-(minx - half)) // SUB)  # ceil
+    i1 = (maxx - half) // SUB
+    j0 = -((-(miny - half)) // SUB)
+    j1 = (maxy - half) // SUB
+    if i0 < 0:
+        i0 = 0
+    if j0 < 0:
+        j0 = 0
+    if i1 > W - 1:
+        i1 = W - 1
+    if j1 > Hh - 1:
+        j1 = Hh - 1
+    if i0 > i1 or j0 > j1:
+        return
+    # edge e(P) = (xb-xa)*(Py-ya) - (yb-ya)*(Px-xa) >= 0 inside (positive orientation);
+    # ties belong to "top-left" edges (image coordinates, v down): bias -1 for the others.
+    a01 = y0 - y1
+    b01 = x1 - x0
+    a12 = y1 - y2
+    b12 = x2 - x1
+    a20 = y2 - y0
+    b20 = x0 - x2
+    bias0 = 0 if (a12 > 0 or (a12 == 0 and b12 > 0)) else -1
+    bias1 = 0 if (a20 > 0 or (a20 == 0 and b20 > 0)) else -1
+    bias2 = 0 if (a01 > 0 or (a01 == 0 and b01 > 0)) else -1
+    px = SUB * i0 + half
+    py = SUB * j0 + half
+    w0r = a12 * (px - x1) + b12 * (py - y1) + bias0
+    w1r = a20 * (px - x2) + b20 * (py - y2) + bias1
+    w2r = a01 * (px - x0) + b01 * (py - y0) + bias2
+    sa12 = a12 * SUB
+    sa20 = a20 * SUB
+    sa01 = a01 * SUB
+    sb12 = b12 * SUB
+    sb20 = b20 * SUB
+    sb01 = b01 * SUB
+    nb_ = 0
+    nh = 0
+    for j in range(j0, j1 + 1):
+        w0 = w0r
+        w1 = w1r
+        w2 = w2r
+        row = j * W
+        for i in range(i0, i1 + 1):
+            if (w0 | w1 | w2) >= 0:
+                p = row + i
+                if stamp[p] != cur:
+                    stamp[p] = cur
+                    if obs_k[p]:
+                        nh += 1
+                    else:
+                        nb_ += 1
+            w0 += sa12
+            w1 += sa20
+            w2 += sa01
+        w0r += sb12
+        w1r += sb20
+        w2r += sb01
+    acc[0] += nb_
+    acc[1] += nh
+
+
+@nb.njit(cache=True)
+def _clip_draw(h0, h1, h2, near, far, W, Hh, obs_k, stamp, cur, acc):
+    """Clip a triangle given as homogeneous (x, y, w) rows against near <= w <= far, then draw the fan."""
+    poly = np.empty((8, 3))
+    tmp = np.empty((8, 3))
+    poly[0] = h0
+    poly[1] = h1
+    poly[2] = h2
+    n = 3
+    for plane in range(2):
+        m = 0
+        for a in range(n):
+            b = (a + 1) % n
+            da = poly[a, 2] - near if plane == 0 else far - poly[a, 2]
+            db = poly[b, 2] - near if plane == 0 else far - poly[b, 2]
+            if da >= 0:
+                tmp[m] = poly[a]
+                m += 1
+            if (da >= 0) != (db >= 0):
+                t = da / (da - db)
+                tmp[m] = poly[a] + t * (poly[b] - poly[a])
+                m += 1
+        n = m
+        for a in range(n):
+            poly[a] = tmp[a]
+        if n < 3:
+            return
+    fx0 = _fix(poly[0, 0], poly[0, 2])
+    fy0 = _fix(poly[0, 1], poly[0, 2])
+    for a in range(1, n - 1):
+        _raster(fx0, fy0, _fix(poly[a, 0], poly[a, 2]), _fix(poly[a, 1], poly[a, 2]),
+                _fix(poly[a + 1, 0], poly[a + 1, 2]), _fix(poly[a + 1, 1], poly[a + 1, 2]),
+                W, Hh, obs_k, stamp, cur, acc)
+
+
+@nb.njit(cache=True)
+def _skin(S_h, rest, bidx, bw, verts):
+    """Linear-blend skinning of the rest vertices with one hypothesis' (J, 3, 4) matrices."""
+    for v in range(rest.shape[0]):
+        rx = rest[v, 0]
+        ry = rest[v, 1]
+        rz = rest[v, 2]
+        sx = 0.0
+        sy = 0.0
+        sz = 0.0
+        for q in range(4):
+            wq = bw[v, q]
+            if wq == 0.0:
+                continue
+            M = S_h[bidx[v, q]]
+            sx += wq * (M[0, 0] * rx + M[0, 1] * ry + M[0, 2] * rz + M[0, 3])
+            sy += wq * (M[1, 0] * rx + M[1, 1] * ry + M[1, 2] * rz + M[1, 3])
+            sz += wq * (M[2, 0] * rx + M[2, 1] * ry + M[2, 2] * rz + M[2, 3])
+        verts[v, 0] = sx
+        verts[v, 1] = sy
+        verts[v, 2] = sz
+
+
+@nb.njit(cache=True)
+def _draw_view(verts, Pk, faces, near, far, W, Hh, obs_k, stamp, cur, acc, fx, fy, hw):
+    """Project posed vertices with Pk = K [R|t] and draw every front face; pixels get stamp ``cur``."""
+    V = verts.shape[0]
+    anyclip = False
+    for v in range(V):
+        x = verts[v, 0]
+        y = verts[v, 1]
+        z = verts[v, 2]
+        hx = Pk[0, 0] * x + Pk[0, 1] * y + Pk[0, 2] * z + Pk[0, 3]
+        hy = Pk[1, 0] * x + Pk[1, 1] * y + Pk[1, 2] * z + Pk[1, 3]
+        hz = Pk[2, 0] * x + Pk[2, 1] * y + Pk[2, 2] * z + Pk[2, 3]
+        hw[v, 0] = hx
+        hw[v, 1] = hy
+        hw[v, 2] = hz
+        if hz < near or hz > far:
+            anyclip = True
+            fx[v] = 0
+            fy[v] = 0
+        else:
+            fx[v] = _fix(hx, hz)
+            fy[v] = _fix(hy, hz)
+    for f in range(faces.shape[0]):
+        a = faces[f, 0]
+        b = faces[f, 1]
+        c = faces[f, 2]
+        if anyclip:
+            za = hw[a, 2]
+            zb = hw[b, 2]
+            zc = hw[c, 2]
+            if za < near or za > far or zb < near or zb > far or zc < near or zc > far:
+                _clip_draw(hw[a], hw[b], hw[c], near, far, W, Hh, obs_k, stamp, cur, acc)
+                continue
+        _raster(fx[a], fy[a], fx[b], fy[b], fx[c], fy[c], W, Hh, obs_k, stamp, cur, acc)
+
+
+@nb.njit(cache=True)
+def _render_kernel(S, rest, bidx, bw, faces, P, W, Hh, near, far, out):
+    """Silhouettes (n, Nv, H*W) uint8 drawn with exactly the counting rasteriser."""
+    V = rest.shape[0]
+    verts = np.empty((V, 3))
+    fx = np.empty(V, np.int64)
+    fy = np.empty(V, np.int64)
+    hw = np.empty((V, 3))
+    stamp = np.zeros(W * Hh, np.int32)
+    ones = np.ones(W * Hh, np.uint8)
+    acc = np.zeros(2, np.int64)
+    cur = 0
+    for h in range(S.shape[0]):
+        _skin(S[h], rest, bidx, bw, verts)
+        for k in range(P.shape[0]):
+            cur += 1
+            _draw_view(verts, P[k], faces, near, far, W, Hh, ones, stamp, cur, acc, fx, fy, hw)
+            for p in range(W * Hh):
+                out[h, k, p] = stamp[p] == cur
+
+
+
+@nb.njit(parallel=True, cache=True)
+def _counts_kernel(S, rest, bidx, bw, faces, P, obs, obs_area, W, Hh, near, far, out, nblocks):
+    """S (n,J,3,4), rest (V,3), bidx (V,4), bw (V,4), faces (F,3), P (Nv,3,4) = K [R|t],
+    obs (Nv, H*W) uint8, obs_area (Nv,) -> out (n, Nv, 3) R, B, H."""
+    n = S.shape[0]
+    V = rest.shape[0]
+    Fn = faces.shape[0]
+    Nv = P.shape[0]
+    per = (n + nblocks - 1) // nblocks
+    for blk in nb.prange(nblocks):
+        start = blk * per
+        stop = min(n, start + per)
+        if start >= stop:
+            continue
+        verts = np.empty((V, 3))
+        fx = np.empty(V, np.int64)
+        fy = np.empty(V, np.int64)
+        hw = np.empty((V, 3))
+        stamp = np.zeros(W * Hh, np.int32)
+        acc = np.zeros(2, np.int64)
+        cur = 0
+        for h in range(start, stop):
+            _skin(S[h], rest, bidx, bw, verts)
+            for k in range(Nv):
+                cur += 1
+                acc[0] = 0
+                acc[1] = 0
+                _draw_view(verts, P[k], faces, near, far, W, Hh, obs[k], stamp, cur, acc, fx, fy, hw)
+                out[h, k, 0] = obs_area[k] - acc[1]
+                out[h, k, 1] = acc[0]
+                out[h, k, 2] = acc[1]
+
+
+class CpuBackend:
+    """R, B, H counts on the CPU. ``cameras`` already at the scoring resolution."""
+
+    name = "cpu"
+
+    def __init__(self, body, cameras, near: float = 100.0, far: float = 20000.0, threads: int | None = None):
+        self.width, self.height = cameras[0].width, cameras[0].height
+        self.near, self.far = float(near), float(far)
+        self.rest = np.ascontiguousarray(body.vertices, np.float64)
+        self.faces = np.ascontiguousarray(body.faces, np.int64)
+        self.bidx = np.ascontiguousarray(body.bone_index, np.int64)
+        self.bw = np.ascontiguousarray(body.bone_weight, np.float64)
+        self.P = np.ascontiguousarray(np.stack([c.K @ np.hstack([c.R, c.t[:, None]]) for c in cameras]))
+        self.nv = len(cameras)
+        self.threads = threads
+        self.set_observed(np.zeros((self.nv, self.height, self.width), bool))
+
+    def set_observed(self, masks: np.ndarray) -> None:
+        """masks (Nv, H, W) bool at the scoring resolution."""
+        m = np.ascontiguousarray(masks, np.uint8).reshape(self.nv, -1)
+        self.obs = m
+        self.obs_area = m.sum(axis=1, dtype=np.int64)
+
+    def counts(self, S: np.ndarray) -> np.ndarray:
+        """Bone matrices (n, 17, 3, 4) -> counts (n, Nv, 3) int64 in the order R, B, H."""
+        S = np.ascontiguousarray(S, np.float64)
+        n = S.shape[0]
+        out = np.zeros((n, self.nv, 3), np.int64)
+        if n == 0:
+            return out
+        threads = self.threads or nb.get_num_threads()
+        nblocks = max(1, min(n, 4 * threads))
+        _counts_kernel(S, self.rest, self.bidx, self.bw, self.faces, self.P, self.obs, self.obs_area,
+                       self.width, self.height, self.near, self.far, out, nblocks)
+        return out
+
+    def render(self, S: np.ndarray) -> np.ndarray:
+        """Model silhouettes (n, Nv, H, W) bool drawn by the counting rasteriser (diagnostics, tests)."""
+        S = np.ascontiguousarray(S, np.float64)
+        out = np.zeros((S.shape[0], self.nv, self.width * self.height), np.uint8)
+        if S.shape[0]:
+            _render_kernel(S, self.rest, self.bidx, self.bw, self.faces, self.P, self.width, self.height,
+                           self.near, self.far, out)
+        return out.reshape(S.shape[0], self.nv, self.height, self.width).astype(bool)
+
+    def release(self) -> None:
+        pass

@@ -1,0 +1,192 @@
+"""Batched GL scorer backend (moderngl, OpenGL 4.5 core): many hypotheses x views in one instanced draw.
+
+Per chunk of hypotheses: the (chunk, 17, 3, 4) bone matrices go into a shader storage buffer; one
+instanced draw of the rest mesh (instance = hypothesis x view) skins the vertices in the vertex
+shader, projects them with the view's matrix and writes ``gl_Layer`` = instance, so each
+(hypothesis, view) lands in its own layer (back faces culled, no depth test, pixel-centre
+sampling). The counting pass needs no colour target: the fragment shader
+sets the pixel's bit in a layered r32ui bitmask image (``imageAtomicOr``) and, on the first
+visit only, adds 1 to B or H of its layer in a storage buffer according to the observed mask of
+its view (a second texture array, one layer per view). Only the counts (8 bytes per layer) are
+read back. Chunks are bounded by GL_MAX_ARRAY_TEXTURE_LAYERS and by ``max_layer_bytes``.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+SHADERS = Path(__file__).resolve().parent.parent / "shaders"
+MAX_VIEWS = 16
+
+
+def _shader(name: str) -> str:
+    return (SHADERS / name).read_text()
+
+
+def _create_context():
+    from render.context import create_context
+
+    return create_context()
+
+
+class GlBackend:
+    """R, B, H counts with OpenGL. ``cameras`` already at the scoring resolution.
+
+    ``max_batch`` caps the hypotheses per draw (1 gives the one-at-a-time variant).
+    """
+
+    name = "gl"
+
+    def __init__(self, body, cameras, near: float = 100.0, far: float = 20000.0, ctx=None,
+                 max_batch: int | None = None, max_layer_bytes: int = 64 << 20):
+        import moderngl
+
+        if len(cameras) > MAX_VIEWS:
+            raise ValueError(f"cameras: the gl scorer takes at most {MAX_VIEWS} views, got {len(cameras)}")
+        self.nv = len(cameras)
+        self.width, self.height = cameras[0].width, cameras[0].height
+        self._own_ctx = ctx is None
+        self.ctx = _create_context() if ctx is None else ctx
+        ctx = self.ctx
+        if ctx.version_code < 450:
+            raise RuntimeError(f"the gl scorer needs OpenGL 4.5 (compute shaders, storage buffers); this context "
+                               f"offers {ctx.version_code // 100}.{ctx.version_code % 100 // 10}; use backend='cpu'")
+        self.n_joints = len(body.skeleton.offsets)
+        max_layers = int(ctx.info["GL_MAX_ARRAY_TEXTURE_LAYERS"])
+        per_layer = ((self.width + 31) // 32) * 4 * self.height
+        layers = max(self.nv, min(max_layers, max_layer_bytes // per_layer))
+        self.max_chunk = max(1, layers // self.nv)
+        if max_batch is not None:
+            self.max_chunk = max(1, min(self.max_chunk, int(max_batch)))
+
+        vs = _shader("scorer_skin.vert").replace("MAX_VIEWS", str(MAX_VIEWS))
+        self.prog = ctx.program(vertex_shader=vs, fragment_shader=_shader("scorer_count.frag"))
+        self.mask_prog = ctx.program(vertex_shader=vs, fragment_shader=_shader("scorer_mask.frag"))
+        vp = np.zeros((MAX_VIEWS, 4, 4), np.float32)
+        for k, c in enumerate(cameras):
+            vp[k] = (c.opengl_projection(near, far) @ c.view_matrix()).T  # column-major for GL
+        for prog in (self.prog, self.mask_prog):
+            prog["viewproj"].write(vp.tobytes())
+            prog["n_views"].value = self.nv
+            prog["n_joints"].value = self.n_joints
+        self.prog["observed"].value = 1
+
+        self.vbo_pos = ctx.buffer(np.ascontiguousarray(body.vertices, np.float32).tobytes())
+        self.vbo_bone = ctx.buffer(np.ascontiguousarray(body.bone_index, np.int32).tobytes())
+        self.vbo_w = ctx.buffer(np.ascontiguousarray(body.bone_weight, np.float32).tobytes())
+        self.ibo = ctx.buffer(np.ascontiguousarray(body.faces, np.int32).tobytes())
+        attrs = [(self.vbo_pos, "3f", "in_pos"), (self.vbo_bone, "4i", "in_bone"), (self.vbo_w, "4f", "in_weight")]
+        self.vao = ctx.vertex_array(self.prog, attrs, index_buffer=self.ibo, index_element_size=4)
+        self.mask_vao = ctx.vertex_array(self.mask_prog, attrs, index_buffer=self.ibo, index_element_size=4)
+        self.words = (self.width + 31) // 32
+        self._bits: dict[int, tuple] = {}  # layer capacity -> (bitmask image, empty framebuffer, zeros)
+        self.bones = ctx.buffer(reserve=self.max_chunk * self.n_joints * 48)
+        self.counts_buf = ctx.buffer(reserve=self.max_chunk * self.nv * 8)
+        self.obs_tex = ctx.texture_array((self.width, self.height, self.nv), 1, dtype="f1")
+        self.obs_tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        self._targets: dict[int, tuple] = {}  # layer capacity -> (texture array, framebuffer)
+        self.set_observed(np.zeros((self.nv, self.height, self.width), bool))
+
+    def set_observed(self, masks: np.ndarray) -> None:
+        """masks (Nv, H, W) bool at the scoring resolution (row v = image row v)."""
+        m = np.ascontiguousarray(np.asarray(masks, bool).astype(np.uint8) * 255)
+        self.obs_tex.write(m.tobytes())
+        self.obs_area = m.reshape(self.nv, -1).astype(bool).sum(axis=1).astype(np.int64)
+
+    def _capacity(self, layers: int) -> int:
+        cap = 1 << max(0, int(layers - 1).bit_length())  # next power of two, so clears stay small
+        return max(min(cap, self.max_chunk * self.nv), layers)
+
+    def _bitmask(self, layers: int):
+        cap = self._capacity(layers)
+        if cap not in self._bits:
+            img = self.ctx.texture_array((self.words, self.height, cap), 1, dtype="u4")
+            fbo = self.ctx.empty_framebuffer((self.width, self.height), layers=cap)
+            self._bits[cap] = (img, fbo, bytes(self.words * self.height * cap * 4))
+        return self._bits[cap]
+
+    def _target(self, layers: int):
+        import moderngl
+
+        cap = self._capacity(layers)
+        if cap not in self._targets:
+            tex = self.ctx.texture_array((self.width, self.height, cap), 1, dtype="f1")
+            tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+            self._targets[cap] = (tex, self.ctx.framebuffer([tex]))
+        return self._targets[cap]
+
+    def counts(self, S: np.ndarray) -> np.ndarray:
+        """Bone matrices (n, 17, 3, 4) -> counts (n, Nv, 3) int64 in the order R, B, H."""
+        import moderngl
+
+        S = np.asarray(S)
+        n = S.shape[0]
+        out = np.zeros((n, self.nv, 3), np.int64)
+        ctx = self.ctx
+        ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND)
+        ctx.enable(moderngl.CULL_FACE)
+        ctx.front_face = "cw"
+        ctx.cull_face = "back"
+        for s0 in range(0, n, self.max_chunk):
+            s1 = min(n, s0 + self.max_chunk)
+            m = s1 - s0
+            layers = m * self.nv
+            img, fbo, zeros = self._bitmask(layers)
+            img.write(zeros)
+            self.counts_buf.clear()
+            self.bones.write(np.ascontiguousarray(S[s0:s1], np.float32).tobytes())
+            self.bones.bind_to_storage_buffer(0)
+            self.counts_buf.bind_to_storage_buffer(1)
+            img.bind_to_image(0, read=True, write=True)
+            self.obs_tex.use(1)
+            fbo.use()
+            fbo.viewport = (0, 0, self.width, self.height)
+            self.vao.render(moderngl.TRIANGLES, instances=layers)
+            ctx.memory_barrier()
+            bh = np.frombuffer(self.counts_buf.read(size=layers * 8), np.uint32).reshape(m, self.nv, 2)
+            out[s0:s1, :, 1] = bh[..., 0]
+            out[s0:s1, :, 2] = bh[..., 1]
+            out[s0:s1, :, 0] = self.obs_area[None, :] - bh[..., 1]
+        return out
+
+    def render_layers(self, S: np.ndarray) -> np.ndarray:
+        """Model silhouettes (n, Nv, H, W) bool for at most one chunk of hypotheses (diagnostics, tests)."""
+        import moderngl
+
+        S = np.asarray(S)
+        n = S.shape[0]
+        if n > self.max_chunk:
+            raise ValueError(f"hypotheses: render_layers takes at most {self.max_chunk}, got {n}")
+        layers = n * self.nv
+        tex, fbo = self._target(layers)
+        self.bones.write(np.ascontiguousarray(S, np.float32).tobytes())
+        self.bones.bind_to_storage_buffer(0)
+        self.ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND)
+        self.ctx.enable(moderngl.CULL_FACE)
+        self.ctx.front_face = "cw"
+        self.ctx.cull_face = "back"
+        fbo.use()
+        fbo.viewport = (0, 0, self.width, self.height)
+        fbo.clear(0.0, 0.0, 0.0, 0.0)
+        self.mask_vao.render(moderngl.TRIANGLES, instances=layers)
+        img = np.frombuffer(tex.read(), np.uint8).reshape(tex.layers, self.height, self.width)[:layers]
+        return img.reshape(n, self.nv, self.height, self.width) > 0
+
+    def release(self) -> None:
+        if self.ctx is None:
+            return
+        for tex, fbo in self._targets.values():
+            fbo.release()
+            tex.release()
+        self._targets.clear()
+        for img, fbo, _ in self._bits.values():
+            fbo.release()
+            img.release()
+        self._bits.clear()
+        for obj in (self.vao, self.mask_vao, self.vbo_pos, self.vbo_bone, self.vbo_w, self.ibo, self.bones,
+                    self.counts_buf, self.obs_tex, self.prog, self.mask_prog):
+            obj.release()
+        if self._own_ctx:
+            self.ctx.release()
+        self.ctx = None
