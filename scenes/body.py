@@ -3,8 +3,9 @@
 Every body part is a closed tapered capsule with elliptic cross-sections (a UV-sphere-like grid:
 a rounded cap, a swept middle, a rounded cap), so parts overlap at the joints and never crack when
 bent. Vertices are bound to the skeleton's joints by linear-blend weights: rigid on the part's own
-bone, blending smoothly (smoothstep) into the neighbouring bone within a short band around each
-joint. The rest (zero) pose has the pelvis joint at the origin, z up, facing +x, left = +y.
+bone, blending smoothly (smoothstep) into the child bone over a short band (about one limb radius)
+that ends at the joint; the child part is rigid, its rounded cap centred on the joint.
+The rest (zero) pose has the pelvis joint at the origin, z up, facing +x, left = +y.
 
 ``get_body("S1")`` is the full body (~6k triangles), ``get_body("S1", coarse=True)`` the scorer's
 body (~1.2k triangles). Other bodies (e.g. ``"MH"``) come from factories in other modules, imported
@@ -164,18 +165,24 @@ class _Part:
     joint: str  # bone that carries the part rigidly
     verts: np.ndarray
     faces: np.ndarray
-    blends: list  # (other joint, centre (3,), direction (3,) pointing to the other side, half width mm)
+    blends: list  # (child joint, joint centre (3,), unit direction towards the child, band length mm)
 
 
 def _skin(part: _Part) -> tuple[np.ndarray, np.ndarray]:
-    """(V, 4) joint indices and weights: own bone, fading into neighbours around each joint."""
+    """(V, 4) joint indices and weights: own bone, fading into the child bone just before each joint.
+
+    The weight of the child goes 0 -> 1 (smoothstep) over the band ``[-band, 0]`` mm before the
+    joint plane; everything past the joint follows the child rigidly. The child part itself is
+    rigid, so its rounded cap centred on the joint keeps the joint covered at any bend, and the
+    blended (LBS-thinned) stretch of the parent lies inside that cap.
+    """
     V = len(part.verts)
     idx = np.zeros((V, _MAX_INFLUENCES), np.int32)
     w = np.zeros((V, _MAX_INFLUENCES))
     idx[:, 0] = JOINTS.index(part.joint)
-    for k, (other, c, u, hw) in enumerate(part.blends, start=1):
-        idx[:, k] = JOINTS.index(other)
-        w[:, k] = _smoothstep(((part.verts - c) @ u + hw) / (2 * hw))
+    for k, (child, c, u, band) in enumerate(part.blends, start=1):
+        idx[:, k] = JOINTS.index(child)
+        w[:, k] = _smoothstep((part.verts - c) @ u / band + 1.0)
     w[:, 0] = 1.0 - w[:, 1:].sum(1)
     if (w[:, 0] < -1e-9).any():
         raise ValueError(f"body part {part.name}: overlapping blend bands")
@@ -206,16 +213,15 @@ def build_parts(subject: Subject, coarse: bool = False) -> tuple[Skeleton, list[
     rp, rw, rc = np.array(s.r_pelvis), np.array(s.r_waist), np.array(s.r_chest)
     # pelvis: hip level up to the lumbar joint; rounded bottom forms the crotch
     add("pelvis", "pelvis", "torso", (0, 0, -s.hip_drop), lum - 0.35 * s.pelvis_to_lumbar * Z, rp, 0.5 * (rp + rw),
-        0.8 * rp[0], 0.5 * rw[0], blends=[("torso", lum, Z, 0.5 * rw[0])])
+        0.8 * rp[0], 0.5 * rw[0], blends=[("torso", lum, Z, 0.6 * rw[0])])
     z_mid = lum + 0.42 * s.spine * Z
-    add("abdomen", "torso", "torso", lum, z_mid, rw, 0.5 * (rw + rc), 0.5 * rw[0], 0.5 * rc[0],
-        blends=[("pelvis", lum, -Z, 0.5 * rw[0])])
+    add("abdomen", "torso", "torso", lum, z_mid, rw, 0.5 * (rw + rc), 0.5 * rw[0], 0.5 * rc[0])
     top = nb_ - 0.55 * rc[0] * Z
     add("chest", "torso", "torso", z_mid - 0.1 * s.spine * Z, top, 0.5 * (rw + rc) * (1.0, 1.02), rc,
         0.4 * rc[0], 0.55 * rc[0])
     head_c = sk.sites["head_centre"][1] + nb_
     add("neck", "neck", "small", nb_ - 0.8 * s.r_neck * Z, head_c - 0.6 * s.r_head[2] * Z, s.r_neck, 0.95 * s.r_neck,
-        0.5 * s.r_neck, 0.5 * s.r_neck, blends=[("torso", nb_, -Z, 0.6 * s.r_neck)])
+        0.5 * s.r_neck, 0.5 * s.r_neck)
     hc = head_c + 0.12 * s.r_head[0] * X
     add("head", "neck", "head", hc, hc, s.r_head[:2], s.r_head[:2], s.r_head[2], s.r_head[2])
     for side in "lr":
@@ -223,20 +229,19 @@ def build_parts(subject: Subject, coarse: bool = False) -> tuple[Skeleton, list[
         j = lambda n: f"{side}_{n}"  # noqa: E731
         ua0, ua1 = s.r_upper_arm
         add(f"{side}_upper_arm", j("shoulder"), "limb", J("shoulder"), J("elbow"), ua0, ua1, ua0, ua1,
-            blends=[(j("clavicle"), J("shoulder"), Z, 0.5 * ua0), (j("elbow"), J("elbow"), -Z, 0.6 * ua1)])
+            blends=[(j("elbow"), J("elbow"), -Z, ua1)])
         fa0, fa1 = s.r_forearm
         add(f"{side}_forearm", j("elbow"), "limb", J("elbow"), J("wrist"), fa0, fa1, fa0, fa1,
-            blends=[(j("shoulder"), J("elbow"), Z, 0.6 * ua1), (j("wrist"), J("wrist"), -Z, 0.6 * fa1)])
+            blends=[(j("wrist"), J("wrist"), -Z, fa1)])
         rh = s.r_hand
         add(f"{side}_hand", j("wrist"), "small", J("wrist") - 0.15 * s.hand * Z, J("wrist") - 0.62 * s.hand * Z,
-            (1.25 * rh, 0.6 * rh), (1.45 * rh, 0.5 * rh), 0.3 * s.hand, 0.38 * s.hand,
-            blends=[(j("elbow"), J("wrist"), Z, 0.6 * fa1)])
+            (1.25 * rh, 0.6 * rh), (1.45 * rh, 0.5 * rh), 0.3 * s.hand, 0.38 * s.hand)
         th0, th1 = s.r_thigh
         add(f"{side}_thigh", j("hip"), "limb", J("hip"), J("knee"), th0, th1, th0, th1,
-            blends=[("pelvis", J("hip"), Z, 0.4 * th0), (j("knee"), J("knee"), -Z, 0.6 * th1)])
+            blends=[(j("knee"), J("knee"), -Z, th1)])
         sh0, sh1 = s.r_shank
         add(f"{side}_shank", j("knee"), "limb", J("knee"), J("ankle"), sh0, sh1, sh0, sh1,
-            blends=[(j("hip"), J("knee"), Z, 0.6 * th1), (j("ankle"), J("ankle"), -Z, 0.5 * sh1)])
+            blends=[(j("ankle"), J("ankle"), -Z, sh1)])
         rf = s.r_foot
         floor = J("ankle") - s.ankle_height * Z
         h0, h1 = 0.85 * rf, 0.5 * rf  # half heights at heel and toe
