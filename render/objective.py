@@ -47,4 +47,4 @@ def objective(counts, valid=None, S: float = S_DEFAULT, alpha: float = ALPHA_DEF
     if nv == 0:
         raise ValueError("observations: every view is empty or missing; F needs at least one observed view")
     terms = view_terms(c[:, valid], alpha)
-    return -(S / nv) * terms.sum(axis=1)
+    return -(S / nv) * terms.sum(axis=1) + 0.0  # + 0.0 turns -0.0 into 0.0

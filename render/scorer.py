@@ -1,0 +1,156 @@
+"""The projection scorer: pose hypotheses (n, 40) scored against observed silhouettes, eq. 1.
+
+``Scorer(body, cameras, resolution=(160, 120), backend="auto")`` poses the body for every
+hypothesis (linear-blend skinning with :func:`scenes.skeleton.skinning_matrices`), projects it
+into every camera at the scoring resolution (cameras at another resolution are rescaled with
+``Camera.scaled``), and counts per view R (observed only), B (model only) and H (both) pixels,
+sampling at pixel centres. Backends behind this one interface:
+
+- ``"gl"``: batched instanced draw, skinning in the vertex shader, counts reduced on the GL side
+  (fast on a GPU);
+- ``"cpu"``: numba rasteriser counting in the same loop (fast on a CPU-only machine);
+- ``"reference"``: pyrender, one render per hypothesis per view (the yardstick; slow);
+- ``"auto"``: ``cpu`` when the GL context is a software renderer (llvmpipe), else ``gl``.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from render import objective as _objective
+from scenes import layout
+from scenes.skeleton import skinning_matrices
+
+BACKENDS = ("auto", "gl", "cpu", "reference")
+
+
+def resolve_backend(backend: str = "auto") -> str:
+    """The concrete backend name ``auto`` stands for on this machine (opens a GL context briefly)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
+    if backend != "auto":
+        return backend
+    from render.context import create_context, is_software_renderer
+
+    try:
+        ctx = create_context()
+    except RuntimeError:
+        return "cpu"
+    try:
+        return "cpu" if is_software_renderer(ctx) or ctx.version_code < 450 else "gl"
+    finally:
+        ctx.release()
+
+
+def _resample_mask(mask: np.ndarray, width: int, height: int, where: str) -> np.ndarray:
+    """A boolean mask at (height, width): as is, or area-resampled and thresholded at 1/2."""
+    m = np.asarray(mask)
+    if m.ndim != 2:
+        raise ValueError(f"{where}: expected a 2-D mask (rows, columns), got shape {m.shape}")
+    m = m.astype(bool)
+    if m.shape == (height, width):
+        return m
+    import cv2
+
+    frac = cv2.resize(m.astype(np.float32), (width, height), interpolation=cv2.INTER_AREA)
+    return frac >= 0.5
+
+
+class Scorer:
+    """Score pose hypotheses against one frame's silhouettes (one mask per camera).
+
+    ``resolution`` (width, height) px is the scoring resolution; ``S``, ``alpha`` the constants of
+    eq. 1; ``near``/``far`` (mm) the clip planes; extra keyword arguments go to the backend (e.g.
+    ``max_batch`` for ``gl``, ``threads`` for ``cpu``, ``sample_offset`` for ``reference``).
+    """
+
+    def __init__(self, body, cameras, resolution=(160, 120), backend: str = "auto", S: float = 100.0,
+                 alpha: float = 0.5, near: float = 100.0, far: float = 20000.0, **options):
+        cameras = list(cameras)
+        if not cameras:
+            raise ValueError("cameras: expected at least one camera")
+        try:
+            w, h = (int(x) for x in resolution)
+        except (TypeError, ValueError):
+            raise ValueError(f"resolution: expected (width, height) in px, got {resolution!r}") from None
+        if w <= 0 or h <= 0:
+            raise ValueError(f"resolution: expected positive (width, height) in px, got {resolution!r}")
+        if not 0.0 <= alpha <= 1.0:
+            raise ValueError(f"alpha: expected a number in [0, 1], got {alpha}")
+        self.body = body
+        self.cameras = [c if c.resolution == (w, h) else c.scaled(w, h) for c in cameras]
+        self.resolution = (w, h)
+        self.S, self.alpha = float(S), float(alpha)
+        self.backend_name = resolve_backend(backend)
+        if self.backend_name == "gl":
+            from render.backends.gl import GlBackend as cls
+        elif self.backend_name == "cpu":
+            from render.backends.cpu import CpuBackend as cls
+        else:
+            from render.backends.reference import ReferenceBackend as cls
+        self._backend = cls(body, self.cameras, near=near, far=far, **options)
+        self.valid = np.zeros(len(self.cameras), bool)
+
+    @property
+    def n_views(self) -> int:
+        return len(self.cameras)
+
+    def observe(self, silhouettes) -> None:
+        """Set the observed masks: one per camera, each (H, W) bool at any resolution, or None.
+
+        Masks at another resolution than the scorer's are area-resampled (a pixel is set when at
+        least half of it is covered). A camera with no mask or an empty one is left out of F.
+        """
+        sil = list(silhouettes)
+        if len(sil) != self.n_views:
+            raise ValueError(f"silhouettes: expected one mask (or None) per camera, {self.n_views} in all, "
+                             f"got {len(sil)}")
+        w, h = self.resolution
+        masks = np.zeros((self.n_views, h, w), bool)
+        for k, m in enumerate(sil):
+            if m is not None:
+                masks[k] = _resample_mask(m, w, h, f"silhouettes[{k}] ({self.cameras[k].name})")
+        self.valid = masks.reshape(self.n_views, -1).any(axis=1)
+        self._backend.set_observed(masks)
+
+    def counts(self, Y) -> np.ndarray:
+        """R, B, H pixel counts (n, Nv, 3) int64 for hypotheses Y (n, 40) (or one pose (40,))."""
+        Y = layout.validate_poses(Y, "hypotheses")
+        if len(Y) == 0:
+            return np.zeros((0, self.n_views, 3), np.int64)
+        return self._backend.counts(skinning_matrices(Y, self.body.skeleton))
+
+    def score(self, Y) -> np.ndarray:
+        """F (eq. 1) per hypothesis, (n,) in [-S, 0], 0 best. Needs at least one observed view."""
+        if not self.valid.any():
+            raise ValueError("observations: no camera has a non-empty silhouette; call observe() with at least one")
+        return _objective.objective(self.counts(Y), self.valid, self.S, self.alpha)
+
+    def silhouettes(self, Y) -> np.ndarray:
+        """The model masks (n, Nv, H, W) bool exactly as this backend rasterises them (diagnostics)."""
+        Y = layout.validate_poses(Y, "hypotheses")
+        w, h = self.resolution
+        if len(Y) == 0:
+            return np.zeros((0, self.n_views, h, w), bool)
+        S = skinning_matrices(Y, self.body.skeleton)
+        be = self._backend
+        if self.backend_name == "gl":
+            return np.concatenate([be.render_layers(S[i:i + be.max_chunk]) for i in range(0, len(S), be.max_chunk)])
+        return be.render(S)
+
+    def release(self) -> None:
+        """Free the backend's GL objects / worker process; the scorer is unusable afterwards."""
+        if self._backend is not None:
+            self._backend.release()
+            self._backend = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.release()
+
+    def __del__(self):
+        try:
+            self.release()
+        except Exception:
+            pass
