@@ -52,6 +52,13 @@ class GlBackend:
         if ctx.version_code < 450:
             raise RuntimeError(f"the gl scorer needs OpenGL 4.5 (compute shaders, storage buffers); this context "
                                f"offers {ctx.version_code // 100}.{ctx.version_code % 100 // 10}; use backend='cpu'")
+        with ctx:
+            self._setup(body, cameras, near, far, max_batch, max_layer_bytes)
+
+    def _setup(self, body, cameras, near, far, max_batch, max_layer_bytes):
+        import moderngl
+
+        ctx = self.ctx
         self.n_joints = len(body.skeleton.offsets)
         max_layers = int(ctx.info["GL_MAX_ARRAY_TEXTURE_LAYERS"])
         per_layer = ((self.width + 31) // 32) * 4 * self.height
@@ -88,7 +95,7 @@ class GlBackend:
         self._targets: dict[int, tuple] = {}  # layer capacity -> (texture array, framebuffer)
         self.set_observed(np.zeros((self.nv, self.height, self.width), bool))
 
-    def set_observed(self, masks: np.ndarray) -> None:
+    def _set_observed(self, masks: np.ndarray) -> None:
         """masks (Nv, H, W) bool at the scoring resolution (row v = image row v)."""
         m = np.ascontiguousarray(np.asarray(masks, bool).astype(np.uint8) * 255)
         self.obs_tex.write(m.tobytes())
@@ -116,7 +123,7 @@ class GlBackend:
             self._targets[cap] = (tex, self.ctx.framebuffer([tex]))
         return self._targets[cap]
 
-    def counts(self, S: np.ndarray) -> np.ndarray:
+    def _counts(self, S: np.ndarray) -> np.ndarray:
         """Bone matrices (n, 17, 3, 4) -> counts (n, Nv, 3) int64 in the order R, B, H."""
         import moderngl
 
@@ -150,7 +157,7 @@ class GlBackend:
             out[s0:s1, :, 0] = self.obs_area[None, :] - bh[..., 1]
         return out
 
-    def render_layers(self, S: np.ndarray) -> np.ndarray:
+    def _render_layers(self, S: np.ndarray) -> np.ndarray:
         """Model silhouettes (n, Nv, H, W) bool for at most one chunk of hypotheses (diagnostics, tests)."""
         import moderngl
 
@@ -173,9 +180,32 @@ class GlBackend:
         img = np.frombuffer(tex.read(), np.uint8).reshape(tex.layers, self.height, self.width)[:layers]
         return img.reshape(n, self.nv, self.height, self.width) > 0
 
+    # every entry point makes this backend's context current (several contexts may live in a process)
+    def set_observed(self, masks: np.ndarray) -> None:
+        """masks (Nv, H, W) bool at the scoring resolution (row v = image row v)."""
+        with self.ctx:
+            self._set_observed(masks)
+
+    def counts(self, S: np.ndarray) -> np.ndarray:
+        """Bone matrices (n, 17, 3, 4) -> counts (n, Nv, 3) int64 in the order R, B, H."""
+        with self.ctx:
+            return self._counts(S)
+
+    def render_layers(self, S: np.ndarray) -> np.ndarray:
+        """Model silhouettes (n, Nv, H, W) bool for at most one chunk of hypotheses (diagnostics, tests)."""
+        with self.ctx:
+            return self._render_layers(S)
+
     def release(self) -> None:
         if self.ctx is None:
             return
+        with self.ctx:
+            self._release_objects()
+        if self._own_ctx:
+            self.ctx.release()
+        self.ctx = None
+
+    def _release_objects(self) -> None:
         for tex, fbo in self._targets.values():
             fbo.release()
             tex.release()
@@ -187,6 +217,3 @@ class GlBackend:
         for obj in (self.vao, self.mask_vao, self.vbo_pos, self.vbo_bone, self.vbo_w, self.ibo, self.bones,
                     self.counts_buf, self.obs_tex, self.prog, self.mask_prog):
             obj.release()
-        if self._own_ctx:
-            self.ctx.release()
-        self.ctx = None
