@@ -1,9 +1,13 @@
 """Off-screen rendering of a skinned body: silhouettes, camera depth (mm) and body-part labels.
 
-One instanced draw covers many (frame, camera) pairs: skinning matrices of all frames live in a
-float texture, each instance is one camera image placed in a cell of a large "atlas" framebuffer,
-read back once per pass. The projection is exactly ``Camera.opengl_projection`` (pixel-centre
-sampling, no multisampling), so a pixel is set iff its centre is covered by the posed body.
+One instanced draw covers many (frame, camera) images: the skinning matrices of all frames live in
+a float texture, each instance is one camera image drawn into its own layer of a layered
+framebuffer (``gl_Layer``), read back once per pass. Every image has the same window origin, so
+its bytes do not depend on the batch it was rendered in. The projection is exactly
+``Camera.opengl_projection`` (pixel-centre sampling, no multisampling): a pixel is set iff its
+centre is covered by the posed body. The nearest surface is kept by MIN blending of one float key
+per pixel (camera z with the part label in its low mantissa bits), so no depth buffer is needed
+and the result does not depend on the drawing order.
 
     with Renderer(get_body("S1"), humaneva3(160, 120)) as r:
         out = r.render(Y)               # out["silhouette"]: (n, C, H, W) bool
@@ -24,8 +28,10 @@ from scenes.body import BodyMesh
 from scenes.cameras import Camera
 from scenes.skeleton import J, skinning_matrices
 
-MAX_ATLAS = 4096  # px, each side of the atlas framebuffer (clamped to GL_MAX_TEXTURE_SIZE)
+MAX_PASS_BYTES = 64 << 20  # read-back size of one pass (float32 per pixel)
 _LABEL_COLS = 4096
+_LABEL_BITS = 31  # low mantissa bits of the key holding the part label
+_BACKGROUND = np.float32(3.0e38)
 
 
 def load_shader(name: str) -> str:
@@ -41,7 +47,7 @@ class Renderer:
     """
 
     def __init__(self, body: BodyMesh, cameras: list[Camera], ctx: moderngl.Context | None = None,
-                 near: float = 100.0, far: float = 20000.0, max_atlas: int = MAX_ATLAS):
+                 near: float = 100.0, far: float = 20000.0, max_layers: int | None = None):
         cameras = list(cameras)
         if not cameras:
             raise ValueError("cameras: expected at least one camera")
@@ -50,29 +56,37 @@ class Renderer:
             raise ValueError(f"cameras: all cameras must share one resolution, got {sorted(res)}")
         if not 0 < near < far:
             raise ValueError(f"near/far: expected 0 < near < far (mm), got {near}, {far}")
+        if body.n_triangles and int(body.face_part.max()) > _LABEL_BITS:
+            raise ValueError(f"body {body.name}: field 'face_part' must hold labels <= {_LABEL_BITS}")
         self.body, self.cameras = body, cameras
         self.width, self.height = res.pop()
         self._own_ctx = ctx is None
-        self.ctx = create_context() if ctx is None else ctx
-        ctx = self.ctx
-        limit = min(int(max_atlas), int(ctx.info["GL_MAX_TEXTURE_SIZE"]))
-        if self.width > limit or self.height > limit:
-            raise ValueError(f"cameras: resolution {self.width}x{self.height} exceeds the GL limit {limit} px")
-        self.cols = max(1, limit // self.width)
-        self.rows_max = max(1, limit // self.height)
         self._objects: list = []
         self._fbos: dict = {}
+        self.ctx = create_context() if ctx is None else ctx
+        ctx = self.ctx
+        if "GL_ARB_shader_viewport_layer_array" not in ctx.extensions:
+            self.release()
+            raise RuntimeError(f"Renderer: the GL driver ({renderer_name(ctx)}) lacks "
+                               "GL_ARB_shader_viewport_layer_array (Mesa >= 18 or a recent GPU driver has it)")
+        limit = int(ctx.info["GL_MAX_TEXTURE_SIZE"])
+        if self.width > limit or self.height > limit:
+            self.release()
+            raise ValueError(f"cameras: resolution {self.width}x{self.height} exceeds the GL limit {limit} px")
+        layers = min(int(ctx.info["GL_MAX_ARRAY_TEXTURE_LAYERS"]), MAX_PASS_BYTES // (4 * self.width * self.height))
+        self.max_layers = max(1, min(layers, max_layers or layers))  # images per pass
 
-        self.prog = self._keep(ctx.program(vertex_shader=load_shader("body.vert"),
-                                           fragment_shader=load_shader("body.frag")))
+        vert = load_shader("body.vert")
+        self.prog = self._keep(ctx.program(vertex_shader=vert, fragment_shader=load_shader("body.frag")))
+        self.mask_prog = self._keep(ctx.program(vertex_shader=vert, fragment_shader=load_shader("body_mask.frag")))
         b = body
         self._vbo = self._keep(ctx.buffer(np.ascontiguousarray(b.vertices, dtype="f4")))
         self._bbo = self._keep(ctx.buffer(np.ascontiguousarray(b.bone_index, dtype="i4")))
         self._wbo = self._keep(ctx.buffer(np.ascontiguousarray(b.bone_weight, dtype="f4")))
         self._ibo = self._keep(ctx.buffer(np.ascontiguousarray(b.faces, dtype="u4")))
-        self.vao = self._keep(ctx.vertex_array(
-            self.prog, [(self._vbo, "3f", "in_pos"), (self._bbo, "4i", "in_bone"), (self._wbo, "4f", "in_weight")],
-            index_buffer=self._ibo, index_element_size=4))
+        attrs = [(self._vbo, "3f", "in_pos"), (self._bbo, "4i", "in_bone"), (self._wbo, "4f", "in_weight")]
+        self.vao, self.mask_vao = (self._keep(ctx.vertex_array(p, attrs, index_buffer=self._ibo, index_element_size=4))
+                                   for p in (self.prog, self.mask_prog))
         F = b.n_triangles
         lab = np.zeros(((F + _LABEL_COLS - 1) // _LABEL_COLS) * _LABEL_COLS, np.uint8)
         lab[:F] = b.face_part
@@ -82,27 +96,23 @@ class Renderer:
         for t in (self._labels, self._cams):
             t.filter = (moderngl.NEAREST, moderngl.NEAREST)
         self._bones = None
-        self.prog["n_cams"].value = len(cameras)
-        self.prog["tile_size"].value = (self.width, self.height)
-        self.prog["atlas_cols"].value = self.cols
-        self.prog["bones"].value, self.prog["cams"].value, self.prog["face_part"].value = 0, 1, 2
+        for p in (self.prog, self.mask_prog):
+            p["n_cams"].value = len(cameras)
+            p["bones"].value, p["cams"].value = 0, 1
+        self.prog["face_part"].value = 2
 
     # -- resources -------------------------------------------------------------------------------
     def _keep(self, obj):
         self._objects.append(obj)
         return obj
 
-    def _fbo(self, rows: int, depth: bool):
-        key = (rows, depth)
-        if key not in self._fbos:
-            size = (self.cols * self.width, rows * self.height)
-            label = self._keep(self.ctx.texture(size, 1, dtype="u1"))
-            att = [label]
-            if depth:
-                att.append(self._keep(self.ctx.texture(size, 1, dtype="f4")))
-            zbuf = self._keep(self.ctx.depth_renderbuffer(size))
-            self._fbos[key] = (self._keep(self.ctx.framebuffer(att, zbuf)), att)
-        return self._fbos[key]
+    def _fbo(self, layers: int, keyed: bool):
+        """Layered framebuffer: float32 keys (depth + label) or one-byte masks."""
+        if (layers, keyed) not in self._fbos:
+            tex = self._keep(self.ctx.texture_array((self.width, self.height, layers), 1,
+                                                    dtype="f4" if keyed else "f1"))
+            self._fbos[layers, keyed] = (self._keep(self.ctx.framebuffer([tex])), tex)
+        return self._fbos[layers, keyed]
 
     def release(self) -> None:
         """Free every GL object (and the context if this renderer created it). Idempotent."""
@@ -132,36 +142,50 @@ class Renderer:
             raise RuntimeError("Renderer: render() after release()")
         Y = layout.validate_poses(Y, "poses")
         n, C, H, W = len(Y), len(self.cameras), self.height, self.width
-        lab = np.empty((n * C, H, W), np.uint8)
-        zc = np.empty((n * C, H, W), np.float32) if depth else None
+        keyed = depth or parts
+        sil = np.empty((n * C, H, W), bool)
+        z = np.empty((n * C, H, W), np.float32) if depth else None
+        lab = np.empty((n * C, H, W), np.uint8) if parts else None
+        prog, vao = (self.prog, self.vao) if keyed else (self.mask_prog, self.mask_vao)
         S = skinning_matrices(Y, self.body.skeleton).astype("f4")  # (n, J, 3, 4)
-        per_pass = self.cols * self.rows_max
-        frames_per_tex = max(1, min(n, 4096, int(self.ctx.info["GL_MAX_TEXTURE_SIZE"])))
         ctx = self.ctx
-        ctx.enable(moderngl.DEPTH_TEST | moderngl.CULL_FACE)
+        frames_per_tex = max(1, min(n, int(ctx.info["GL_MAX_TEXTURE_SIZE"])))
+        layers = min(self.max_layers, 1 << (n * C - 1).bit_length())  # powers of two: few framebuffers
+        ctx.disable(moderngl.DEPTH_TEST)
+        ctx.enable(moderngl.CULL_FACE | moderngl.BLEND)
         ctx.front_face, ctx.cull_face = "cw", "back"
+        ctx.blend_equation = moderngl.MIN
+        ctx.blend_func = moderngl.ONE, moderngl.ONE
         for f0 in range(0, n, frames_per_tex):
             f1 = min(n, f0 + frames_per_tex)
             self._upload_bones(S[f0:f1])
-            self.prog["first_frame"].value = f0
-            for t0 in range(f0 * C, f1 * C, per_pass):
-                count = min(per_pass, f1 * C - t0)
-                rows = -(-count // self.cols)
-                fbo, att = self._fbo(rows, depth)
+            prog["first_frame"].value = f0
+            for i0 in range(f0 * C, f1 * C, layers):
+                count = min(layers, f1 * C - i0)
+                fbo, tex = self._fbo(layers, keyed)
                 fbo.use()
-                fbo.clear(depth=1.0)
+                fbo.clear(float(_BACKGROUND) if keyed else 1.0)
                 self._bones.use(0)
                 self._cams.use(1)
                 self._labels.use(2)
-                self.prog["first_tile"].value = t0
-                self.prog["atlas_size"].value = fbo.size
-                self.vao.render(moderngl.TRIANGLES, instances=count)
-                lab[t0:t0 + count] = self._untile(att[0].read(alignment=1), np.uint8, rows, count)
+                prog["first_image"].value = i0
+                vao.render(moderngl.TRIANGLES, instances=count)
+                raw = tex.read(alignment=1)
+                sl = slice(i0, i0 + count)
+                if not keyed:
+                    sil[sl] = np.frombuffer(raw, np.uint8, count * H * W).reshape(count, H, W) == 0
+                    continue
+                key = np.frombuffer(raw, np.float32, count * H * W).reshape(count, H, W)
+                sil[sl] = fg = key < _BACKGROUND
+                bits = key.view(np.uint32)
                 if depth:
-                    zc[t0:t0 + count] = self._untile(att[1].read(alignment=1), np.float32, rows, count)
-        out = {"silhouette": (lab != 0).reshape(n, C, H, W)}
+                    np.multiply((bits & ~np.uint32(_LABEL_BITS)).view(np.float32), fg, out=z[sl])
+                if parts:
+                    np.multiply(bits & _LABEL_BITS, fg, out=lab[sl], casting="unsafe")
+        ctx.disable(moderngl.BLEND)
+        out = {"silhouette": sil.reshape(n, C, H, W)}
         if depth:
-            out["depth"] = zc.reshape(n, C, H, W)
+            out["depth"] = z.reshape(n, C, H, W)
         if parts:
             out["parts"] = lab.reshape(n, C, H, W)
         return out
@@ -176,11 +200,6 @@ class Renderer:
             self._bones = self._keep(self.ctx.texture(size, 4, dtype="f4"))
             self._bones.filter = (moderngl.NEAREST, moderngl.NEAREST)
         self._bones.write(data.tobytes())
-
-    def _untile(self, raw: bytes, dtype, rows: int, count: int) -> np.ndarray:
-        H, W = self.height, self.width
-        a = np.frombuffer(raw, dtype).reshape(rows, H, self.cols, W).transpose(0, 2, 1, 3)
-        return a.reshape(rows * self.cols, H, W)[:count]
 
 
 def measure_throughput(subject: str = "S1", coarse: bool = False, width: int = 640, height: int = 480,

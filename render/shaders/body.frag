@@ -1,19 +1,15 @@
 #version 330
-// Writes the body-part label (1..n, 0 = background) and the camera z (mm) of the nearest surface.
+// Writes one float per pixel: the camera z (mm) of the surface with its 5 lowest mantissa bits
+// replaced by the body-part label (1..31). Positive floats order like their bit patterns, so MIN
+// blending keeps the nearest surface together with its label, independent of drawing order
+// (no depth buffer needed). Relative depth precision 2^-19 (0.01 mm at 5 m).
 
 uniform usampler2D face_part;  // R8UI, label of triangle t at texel (t % 4096, t / 4096)
-uniform ivec2 tile_size;
-uniform int atlas_cols;
 
 in float v_zcam;
-flat in int v_cell;
-
-layout(location = 0) out uint out_label;
-layout(location = 1) out float out_z;
+out float out_key;
 
 void main() {
-    ivec2 cell = ivec2(gl_FragCoord.xy) / tile_size;
-    if (cell.x + cell.y * atlas_cols != v_cell) discard;  // a triangle reaching past its camera's image
-    out_label = texelFetch(face_part, ivec2(gl_PrimitiveID % 4096, gl_PrimitiveID / 4096), 0).r;
-    out_z = v_zcam;
+    uint label = texelFetch(face_part, ivec2(gl_PrimitiveID % 4096, gl_PrimitiveID / 4096), 0).r;
+    out_key = uintBitsToFloat((floatBitsToUint(max(v_zcam, 1e-3)) & ~31u) | label);
 }
