@@ -758,8 +758,19 @@ def _finish(take: SourceTake, jmap, fps, subject, floor, fmt_key) -> Motion:
     Y, facts = retarget(take, jmap, subject, floor)
     name = subject if isinstance(subject, str) else subject.name
     meta = dict(take.meta, source_fps=float(src_fps), **facts, dof_sources=DOF_SOURCES.get(fmt_key)
-                or _dof_sources(jmap, take.meta.get("format", "")))
+                or _dof_sources(jmap, take.meta.get("format", "")), attribution=_attribution(take))
     return Motion(Y, fps if fps is not None else src_fps, name, take.name, meta)
+
+
+def _attribution(take: SourceTake) -> str:
+    from scenes.assets import attributions
+
+    att = attributions()
+    if take.meta.get("format") == "deepmimic":
+        return att["deepmimic-shared"]["attribution"] + f" (clip {take.name})"
+    if take.meta.get("joint_map") == "cmu":
+        return att["cmu-bvh"]["attribution"] + f" (take {take.name})"
+    return f"motion capture file {take.name} (user-supplied; see its own licence)"
 
 
 def load_deepmimic(path, fps: float | None = None, subject="S1", floor: str | None = "auto") -> Motion:
@@ -871,7 +882,7 @@ def format_stats(st: dict) -> str:
     if "speed_mps" in st:
         lines.append(f"speed {st['speed_mps']:.3f} m/s along the path ({st['net_speed_mps']:.3f} m/s net), "
                      f"path {st['path_length_m']:.2f} m")
-    lines.append(f"gait period {f(st['gait_period_s'], '.3f')} s")
+    lines.append(f"gait period {f(st['gait_period_s'], '.3f')} s" + (f" ({st['gait_period_note']})" if "gait_period_note" in st else ""))
     lines.append(f"root height {st['root_height_mm'][0]:.0f}..{st['root_height_mm'][1]:.0f} mm")
     lines.append(f"knee flexion {st['knee_flexion_deg'][0]:.1f}..{st['knee_flexion_deg'][1]:.1f} deg")
     lines.append(f"stance foot sliding {f(st['stance_slide_mps'], '.3f')} m/s (median over flat-foot frames), "
