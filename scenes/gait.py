@@ -24,7 +24,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from scenes import layout
 from scenes.motion import Motion
@@ -57,13 +56,22 @@ class Periodic:
 
     @classmethod
     def from_keys(cls, keys, harmonics: int = _HARMONICS, scale: float = 1.0) -> "Periodic":
-        """From keyframes ``[(phi, value), ...]`` with phi in [0, 1) (periodic cubic spline, then Fourier)."""
+        """From keyframes ``[(phi, value), ...]`` with phi in [0, 1): periodic Catmull-Rom (cubic Hermite)
+        interpolation on a dense grid, then the truncated Fourier series."""
         k = np.asarray(sorted(keys), dtype=np.float64)
-        x = np.append(k[:, 0], k[0, 0] + 1.0)
-        y = np.append(k[:, 1], k[0, 1]) * scale
-        spline = CubicSpline(x, y, bc_type="periodic")
+        n = len(k)
+        x = np.concatenate([k[-2:, 0] - 1.0, k[:, 0], k[:2, 0] + 1.0])  # two wrapped keys each side
+        y = np.concatenate([k[-2:, 1], k[:, 1], k[:2, 1]]) * scale
+        m = (y[2:] - y[:-2]) / (x[2:] - x[:-2])  # tangents at x[1:-1]
         phi = np.arange(_GRID) / _GRID
-        return cls.fit(spline((phi - x[0]) % 1.0 + x[0]), harmonics)
+        q = (phi - x[2]) % 1.0 + x[2]  # into [first key, first key + 1)
+        i = np.searchsorted(x, q, side="right") - 1  # segment [x[i], x[i+1]], 2 <= i <= n + 1
+        h = x[i + 1] - x[i]
+        u = (q - x[i]) / h
+        h00, h10, h01, h11 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u, -2 * u**3 + 3 * u**2, u**3 - u**2
+        vals = h00 * y[i] + h10 * h * m[i - 1] + h01 * y[i + 1] + h11 * h * m[i]
+        assert n >= 2
+        return cls.fit(vals, harmonics)
 
     def __call__(self, phi) -> np.ndarray:
         phi = np.asarray(phi, dtype=np.float64)

@@ -31,8 +31,9 @@ def parse_resolution(text: str) -> tuple[int, int]:
     return w, h
 
 
-def load_motion_file(path: str) -> Motion:
-    """A motion from a file: gidrmbo npz via Motion.load, other formats via scenes.importers."""
+def load_motion_file(path: str, subject: str | None = None) -> Motion:
+    """A motion from a file: gidrmbo npz via Motion.load, other formats via scenes.importers
+    (retargeted onto ``subject``, default S1)."""
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"{p}: no such motion file")
@@ -40,7 +41,7 @@ def load_motion_file(path: str) -> Motion:
         return Motion.load(p)
     if importlib.util.find_spec("scenes.importers") is None:
         raise ValueError(f"{p}: unsupported motion format '{p.suffix}'; expected a gidrmbo .npz motion")
-    return importlib.import_module("scenes.importers").load_motion(p)
+    return importlib.import_module("scenes.importers").load_motion(p, subject=subject or "S1")
 
 
 def resolve_motion(scene: str | None, motion: str | None, subject: str | None, frames: int | None,
@@ -56,7 +57,7 @@ def resolve_motion(scene: str | None, motion: str | None, subject: str | None, f
         from scenes.presets import make_scene
 
         return make_scene(scene, frames=frames, fps=fps or 60.0, subject=subject or "S1", seed=seed)
-    m = load_motion_file(motion)
+    m = load_motion_file(motion, subject)
     if fps is not None and fps != m.fps:
         m = m.resample(fps)
     if subject is not None:
