@@ -12,7 +12,7 @@ from scenes import layout
 from scenes.body import PART_NAMES, BodyMesh, get_body
 from scenes.cameras import humaneva3
 from scenes.skeleton import Skeleton, markers, standing_pose
-from tests.test_fk import random_poses
+from test_fk import random_poses  # tests/ is on sys.path under pytest's default rootdir import mode
 
 
 @pytest.fixture(scope="module")
@@ -119,7 +119,8 @@ def test_outputs_are_consistent_and_deterministic(ctx):
     rows = np.arange(120)[:, None]
     for img in a["parts"][:, 0]:
         if (img == head).any() and (img == foot).any():
-            assert np.broadcast_to(rows, img.shape)[img == head].mean() < np.broadcast_to(rows, img.shape)[img == foot].mean()
+            r = np.broadcast_to(rows, img.shape)
+            assert r[img == head].mean() < r[img == foot].mean()
 
 
 def test_images_do_not_leak_into_each_other(ctx):
