@@ -5,8 +5,9 @@ hypothesis: linear-blend skinning of the rest mesh with the (17, 3, 4) bone matr
 each view, back-face culling, and rasterisation at pixel centres with the rule a GL rasteriser uses:
 window coordinates snapped to 1/256 px (8 sub-pixel bits), exact integer edge functions and a
 top-left fill convention, so shared edges are drawn once and the result matches ``gl`` to a handful
-of pixels. A per-pixel stamp buffer makes every covered pixel count once per (hypothesis, view),
-whatever the number of overlapping triangles (no depth test is needed for a silhouette).
+of pixels. Covered pixels are OR-ed into a coverage buffer (branch-free), so every pixel counts once
+per (hypothesis, view) whatever the number of overlapping triangles (a silhouette needs no depth
+test); B and H are then counted, and the buffer cleared, over the union box of the drawn triangles.
 
 Triangles that cross the near (100 mm) or far (20 m) plane are clipped in homogeneous coordinates
 like GL does; window coordinates are clamped to +-2**21 px so absurd poses cannot overflow int64.
@@ -16,7 +17,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-SUB = 256  # sub-pixel steps per pixel (8 bits, as llvmpipe and most GPUs)
+SHIFT = 8
+SUB = 1 << SHIFT  # sub-pixel steps per pixel (8 bits, as llvmpipe and most GPUs)
 _CLAMP = float(1 << 29)  # fixed-point clamp, 2**21 px
 
 
@@ -32,14 +34,12 @@ def _fix(x, w):
 
 
 @nb.njit(cache=True)
-def _raster(x0, y0, x1, y1, x2, y2, W, Hh, obs_k, stamp, cur, acc):
-    """Rasterise one triangle (fixed-point window coords); count newly covered pixels into acc[0] (B), acc[1] (H).
-
-    Front faces have negative area in image (u right, v down) coordinates; others are culled.
+def _raster(x0, y0, x1, y1, x2, y2, W, Hh, cov, bb):
+    """Set cov[v * W + u] = 1 for every pixel centre inside a front-facing triangle (fixed-point window
+    coordinates); grow the union box bb = [u0, u1, v0, v1]. Front faces have negative area in image
+    (u right, v down) coordinates; the caller culls the others. Branch-free per pixel: covered pixels
+    are OR-ed in, so overlapping triangles need no depth test and count once.
     """
-    area = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
-    if area >= 0:
-        return
     # swap to positive orientation
     x1, y1, x2, y2 = x2, y2, x1, y1
     minx = min(x0, min(x1, x2))
@@ -47,11 +47,11 @@ def _raster(x0, y0, x1, y1, x2, y2, W, Hh, obs_k, stamp, cur, acc):
     miny = min(y0, min(y1, y2))
     maxy = max(y0, max(y1, y2))
     half = SUB // 2
-    # pixel i samples at SUB*i + half
-    i0 = -((-(minx - half)) // SUB)  # ceil
-    i1 = (maxx - half) // SUB
-    j0 = -((-(miny - half)) // SUB)
-    j1 = (maxy - half) // SUB
+    # pixel i samples at SUB*i + half; >> is floor division
+    i0 = -((half - minx) >> SHIFT)
+    i1 = (maxx - half) >> SHIFT
+    j0 = -((half - miny) >> SHIFT)
+    j1 = (maxy - half) >> SHIFT
     if i0 < 0:
         i0 = 0
     if j0 < 0:
@@ -62,8 +62,17 @@ def _raster(x0, y0, x1, y1, x2, y2, W, Hh, obs_k, stamp, cur, acc):
         j1 = Hh - 1
     if i0 > i1 or j0 > j1:
         return
-    # edge e(P) = (xb-xa)*(Py-ya) - (yb-ya)*(Px-xa) >= 0 inside (positive orientation);
-    # ties belong to "top-left" edges (image coordinates, v down): bias -1 for the others.
+    if i0 < bb[0]:
+        bb[0] = i0
+    if i1 > bb[1]:
+        bb[1] = i1
+    if j0 < bb[2]:
+        bb[2] = j0
+    if j1 > bb[3]:
+        bb[3] = j1
+    # edge e(P) = (xb-xa)*(Py-ya) - (yb-ya)*(Px-xa) >= 0 inside (positive orientation); a sample
+    # exactly on an edge belongs to it only for one direction class (bias -1 for the others): the
+    # fill convention that matched llvmpipe on triangles with vertices on pixel centres.
     a01 = y0 - y1
     b01 = x1 - x0
     a12 = y1 - y2
@@ -84,34 +93,23 @@ def _raster(x0, y0, x1, y1, x2, y2, W, Hh, obs_k, stamp, cur, acc):
     sb12 = b12 * SUB
     sb20 = b20 * SUB
     sb01 = b01 * SUB
-    nb_ = 0
-    nh = 0
     for j in range(j0, j1 + 1):
         w0 = w0r
         w1 = w1r
         w2 = w2r
         row = j * W
         for i in range(i0, i1 + 1):
-            if (w0 | w1 | w2) >= 0:
-                p = row + i
-                if stamp[p] != cur:
-                    stamp[p] = cur
-                    if obs_k[p]:
-                        nh += 1
-                    else:
-                        nb_ += 1
+            cov[row + i] |= np.uint8(((w0 | w1 | w2) >> 63) + 1)  # 1 inside, 0 outside
             w0 += sa12
             w1 += sa20
             w2 += sa01
         w0r += sb12
         w1r += sb20
         w2r += sb01
-    acc[0] += nb_
-    acc[1] += nh
 
 
 @nb.njit(cache=True)
-def _clip_draw(h0, h1, h2, near, far, W, Hh, obs_k, stamp, cur, acc):
+def _clip_draw(h0, h1, h2, near, far, W, Hh, cov, bb):
     """Clip a triangle given as homogeneous (x, y, w) rows against near <= w <= far, then draw the fan."""
     poly = np.empty((8, 3))
     tmp = np.empty((8, 3))
@@ -137,12 +135,15 @@ def _clip_draw(h0, h1, h2, near, far, W, Hh, obs_k, stamp, cur, acc):
             poly[a] = tmp[a]
         if n < 3:
             return
-    fx0 = _fix(poly[0, 0], poly[0, 2])
-    fy0 = _fix(poly[0, 1], poly[0, 2])
+    x0 = _fix(poly[0, 0], poly[0, 2])
+    y0 = _fix(poly[0, 1], poly[0, 2])
     for a in range(1, n - 1):
-        _raster(fx0, fy0, _fix(poly[a, 0], poly[a, 2]), _fix(poly[a, 1], poly[a, 2]),
-                _fix(poly[a + 1, 0], poly[a + 1, 2]), _fix(poly[a + 1, 1], poly[a + 1, 2]),
-                W, Hh, obs_k, stamp, cur, acc)
+        x1 = _fix(poly[a, 0], poly[a, 2])
+        y1 = _fix(poly[a, 1], poly[a, 2])
+        x2 = _fix(poly[a + 1, 0], poly[a + 1, 2])
+        y2 = _fix(poly[a + 1, 1], poly[a + 1, 2])
+        if (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0) < 0:
+            _raster(x0, y0, x1, y1, x2, y2, W, Hh, cov, bb)
 
 
 @nb.njit(cache=True)
@@ -169,8 +170,9 @@ def _skin(S_h, rest, bidx, bw, verts):
 
 
 @nb.njit(cache=True)
-def _draw_view(verts, Pk, faces, near, far, W, Hh, obs_k, stamp, cur, acc, fx, fy, hw):
-    """Project posed vertices with Pk = K [R|t] and draw every front face; pixels get stamp ``cur``."""
+def _draw_view(verts, Pk, faces, near, far, W, Hh, cov, bb, fx, fy, hw):
+    """Project posed vertices with Pk = K [R|t] and draw every front face into cov (H*W uint8, zero
+    on entry); bb = [u0, u1, v0, v1] grows to the union box of the drawn pixels."""
     V = verts.shape[0]
     anyclip = False
     for v in range(V):
@@ -199,9 +201,41 @@ def _draw_view(verts, Pk, faces, near, far, W, Hh, obs_k, stamp, cur, acc, fx, f
             zb = hw[b, 2]
             zc = hw[c, 2]
             if za < near or za > far or zb < near or zb > far or zc < near or zc > far:
-                _clip_draw(hw[a], hw[b], hw[c], near, far, W, Hh, obs_k, stamp, cur, acc)
+                _clip_draw(hw[a], hw[b], hw[c], near, far, W, Hh, cov, bb)
                 continue
-        _raster(fx[a], fy[a], fx[b], fy[b], fx[c], fy[c], W, Hh, obs_k, stamp, cur, acc)
+        x0 = fx[a]
+        y0 = fy[a]
+        x1 = fx[b]
+        y1 = fy[b]
+        x2 = fx[c]
+        y2 = fy[c]
+        if (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0) >= 0:
+            continue  # back face (or degenerate): culled before the call
+        _raster(x0, y0, x1, y1, x2, y2, W, Hh, cov, bb)
+
+
+@nb.njit(cache=True)
+def _count_clear(cov, obs_k, bb, W, acc):
+    """acc = (B, H) over the box bb of cov against obs_k; cov is zeroed again there."""
+    nb_ = 0
+    nh = 0
+    for j in range(bb[2], bb[3] + 1):
+        row = j * W
+        for i in range(bb[0], bb[1] + 1):
+            c = cov[row + i]
+            nb_ += c
+            nh += c & obs_k[row + i]
+            cov[row + i] = 0
+    acc[0] = nb_ - nh
+    acc[1] = nh
+
+
+@nb.njit(cache=True, inline="always")
+def _reset_box(bb, W, Hh):
+    bb[0] = W
+    bb[1] = -1
+    bb[2] = Hh
+    bb[3] = -1
 
 
 @nb.njit(cache=True)
@@ -212,18 +246,12 @@ def _render_kernel(S, rest, bidx, bw, faces, P, W, Hh, near, far, out):
     fx = np.empty(V, np.int64)
     fy = np.empty(V, np.int64)
     hw = np.empty((V, 3))
-    stamp = np.zeros(W * Hh, np.int32)
-    ones = np.ones(W * Hh, np.uint8)
-    acc = np.zeros(2, np.int64)
-    cur = 0
+    bb = np.empty(4, np.int64)
     for h in range(S.shape[0]):
         _skin(S[h], rest, bidx, bw, verts)
         for k in range(P.shape[0]):
-            cur += 1
-            _draw_view(verts, P[k], faces, near, far, W, Hh, ones, stamp, cur, acc, fx, fy, hw)
-            for p in range(W * Hh):
-                out[h, k, p] = stamp[p] == cur
-
+            _reset_box(bb, W, Hh)
+            _draw_view(verts, P[k], faces, near, far, W, Hh, out[h, k], bb, fx, fy, hw)
 
 
 @nb.njit(parallel=True, cache=True)
@@ -244,16 +272,15 @@ def _counts_kernel(S, rest, bidx, bw, faces, P, obs, obs_area, W, Hh, near, far,
         fx = np.empty(V, np.int64)
         fy = np.empty(V, np.int64)
         hw = np.empty((V, 3))
-        stamp = np.zeros(W * Hh, np.int32)
+        cov = np.zeros(W * Hh, np.uint8)
+        bb = np.empty(4, np.int64)
         acc = np.zeros(2, np.int64)
-        cur = 0
         for h in range(start, stop):
             _skin(S[h], rest, bidx, bw, verts)
             for k in range(Nv):
-                cur += 1
-                acc[0] = 0
-                acc[1] = 0
-                _draw_view(verts, P[k], faces, near, far, W, Hh, obs[k], stamp, cur, acc, fx, fy, hw)
+                _reset_box(bb, W, Hh)
+                _draw_view(verts, P[k], faces, near, far, W, Hh, cov, bb, fx, fy, hw)
+                _count_clear(cov, obs[k], bb, W, acc)
                 out[h, k, 0] = obs_area[k] - acc[1]
                 out[h, k, 1] = acc[0]
                 out[h, k, 2] = acc[1]
