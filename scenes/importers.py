@@ -267,6 +267,41 @@ class SourceTake:
                           dict(self.meta, resampled_from_fps=self.fps))
 
 
+def loop_take(take: SourceTake, cycles: int) -> SourceTake:
+    """Repeat a one-cycle clip whose last frame is the next cycle's first (DeepMimic ``"Loop": "wrap"``)
+    ``cycles`` times: each repeat is moved by the cycle's own root displacement and turned by its
+    own heading change (about the vertical), so the root keeps going; joint rotations are copied."""
+    if cycles < 1 or int(cycles) != cycles:
+        raise ValueError(f"{take.name}: cycles must be a positive integer, got {cycles!r}")
+    if len(take.times) < 3:
+        raise ValueError(f"{take.name}: a looped clip needs at least 3 frames")
+    R0 = quat_to_matrix(take.local[:, 0])
+    heading = np.arctan2(R0[:, 1, 0], R0[:, 0, 0])  # where the root's forward (x) axis points
+    dyaw = heading[-1] - heading[0]
+    Rz = _rodrigues(np.array([0, 0, 1.0]), np.array(dyaw))
+    n = len(take.times) - 1  # frames per cycle (the last one starts the next cycle)
+    period = take.times[-1] - take.times[0]
+    quats, pos, times = [], [], []
+    M, off = np.eye(3), np.zeros(3)  # accumulated heading turn and root displacement
+    p0 = take.root_pos[0] * [1, 1, 0]
+    for k in range(int(cycles)):
+        q = take.local[:n].copy()
+        q[:, 0] = matrix_to_quat(M @ R0[:n])
+        quats.append(q)
+        pos.append((take.root_pos[:n] - p0) @ M.T + p0 + off)
+        times.append(take.times[:n] + k * period)
+        off = off + M @ (take.root_pos[-1] - take.root_pos[0]) * [1, 1, 0]
+        M = M @ Rz
+    last = take.local[:1].copy()  # closing frame: the first frame of the next cycle
+    last[:, 0] = matrix_to_quat(M @ R0[:1])
+    quats.append(last)
+    pos.append((take.root_pos[:1] - p0) @ M.T + p0 + off)
+    times.append(take.times[:1] + cycles * period)
+    return SourceTake(take.name, take.joints, take.parents, take.offsets, np.concatenate(quats),
+                      np.concatenate(pos), np.concatenate(times) - take.times[0],
+                      dict(take.meta, looped_cycles=int(cycles), cycle_period_s=float(period)))
+
+
 @dataclass(frozen=True)
 class Drive:
     """How one project joint follows the source: ``source`` joint's orientation, optionally with the
@@ -849,11 +884,15 @@ def gait_stats(motion: Motion, subject=None) -> dict:
         neg = np.nonzero(ac < 0)[0]
         if len(neg):
             lo = neg[0]
-            hi = min(T - 1, int(T * 0.75))
+            hi = min(T - 1, int(T * 0.75), int(2.5 * fps))  # human gait periods are under 2.5 s
             if hi > lo + 1:
-                pk = lo + int(np.argmax(ac[lo:hi]))
-                if ac[pk] > 0.3:
-                    out["gait_period_s"] = pk / fps
+                seg = ac[lo:hi + 1]
+                peaks = [i for i in range(1, len(seg) - 1) if seg[i] >= seg[i - 1] and seg[i] > seg[i + 1]]
+                if peaks:
+                    best = max(seg[i] for i in peaks)
+                    pk = lo + next(i for i in peaks if seg[i] >= 0.8 * best)  # first strong peak
+                    if ac[pk] > 0.3:
+                        out["gait_period_s"] = pk / fps
     if out["gait_period_s"] is None and motion.meta.get("loop") == "wrap":
         out["gait_period_s"] = motion.duration + 1.0 / fps  # the clip is one cycle (last frame wraps)
         out["gait_period_note"] = "one cycle clip"
@@ -891,6 +930,6 @@ def format_stats(st: dict) -> str:
 
 
 __all__ = ["SourceTake", "Drive", "DEEPMIMIC_MAP", "BVH_JOINT_MAPS", "BVH_UNITS", "DOF_SOURCES",
-           "read_deepmimic", "read_bvh", "parse_bvh", "bvh_local", "retarget", "load_deepmimic", "load_bvh",
+           "read_deepmimic", "read_bvh", "loop_take", "parse_bvh", "bvh_local", "retarget", "load_deepmimic", "load_bvh",
            "load_motion", "sniff_format", "gait_stats", "format_stats", "quat_to_matrix", "matrix_to_quat",
            "slerp", "shortest_arc", "decompose"]
