@@ -82,3 +82,7 @@ register_scene("walk-loop", _loop("walk", 1300.0),
                "walking (~1.3 m/s) round a 3.2 m x 2.2 m ellipse, one lap by default (closed cycle)")
 register_scene("jog-loop", _loop("jog", 3000.0),
                "jogging (~3 m/s) with flight phases round the same ellipse, one lap by default (closed cycle)")
+
+
+# real-data trials: scenes.trials registers walk-1..3, jog-1..2 and the training windows here
+import scenes.trials  # noqa: E402,F401
