@@ -1,0 +1,37 @@
+"""`gidrmbo estimate`: run a tracker on a dataset against its rendered truth."""
+from __future__ import annotations
+
+
+def estimate(args) -> int:
+    from tools.commands.generate import parse_resolution
+    from tools.experiments import read_run, run_estimation
+
+    out = run_estimation(args.dataset, args.out, tracker=args.tracker, model_path=args.model, frames=args.frames,
+                         resolution=parse_resolution(args.resolution), backend=args.backend, subject=args.subject,
+                         coarse=not args.full_body, budget=args.budget, seed=args.seed, progress=not args.quiet)
+    r = read_run(out)
+    s = r["summary"]
+    print(f"wrote {out}: {args.tracker} over {s['frames']} frames, {r['evaluations_per_frame']:.0f} evaluations/frame, "
+          f"error mean {s['mean_mm']:.1f} mm, std {s['std_mm']:.1f}, max {s['max_mm']:.1f} "
+          f"({r['seconds_per_frame']:.3f} s/frame, {r['settings']['backend']} scorer)")
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("estimate", help="track a dataset with GIDRMBO or a baseline; write a run directory",
+                       description="Estimate the 40-dim poses of a dataset from its silhouettes, frame 0 from the "
+                                   "truth (as in the paper), and measure the 15-marker error in mm.")
+    p.add_argument("dataset", help="dataset directory (gidrmbo generate)")
+    p.add_argument("--tracker", default="gidrmbo", choices=["gidrmbo", "pf"])
+    p.add_argument("--model", help="GIDRM model file (gidrmbo train); needed by --tracker gidrmbo")
+    p.add_argument("--frames", help="START:STOP window of frames (default: all)")
+    p.add_argument("--resolution", default="160x120", help="scoring resolution WIDTHxHEIGHT (default 160x120)")
+    p.add_argument("--backend", default="auto", choices=["auto", "cpu", "gl", "reference"], help="scorer backend")
+    p.add_argument("--subject", help="body the scorer uses (default: the dataset's subject)")
+    p.add_argument("--full-body", action="store_true", help="score with the full mesh instead of the coarse one")
+    p.add_argument("--budget", type=int, help="objective evaluations per frame for baselines "
+                                              "(default: the same as GIDRMBO's)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="run directory to write")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=estimate)

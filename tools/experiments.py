@@ -1,0 +1,146 @@
+"""Run trackers on a rendered dataset against its ground truth; write and read run directories.
+
+A run directory holds ``run.json`` (settings, per-frame errors in mm, evaluations, timing, summary)
+and ``estimates.npz`` (estimated and true poses, no pickle). Runs are written atomically
+(``RUN.partial`` then renamed).
+"""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from estimator import metrics
+from estimator.gidrm import GIDRM
+from estimator.mbo import MBOParams
+from estimator.trackers import GIDRMBOTracker, ParticleFilter
+from scenes import body as body_mod
+from scenes import layout
+from scenes.skeleton import Skeleton, markers
+from tools import __version__
+from tools.dataset import open_dataset
+
+
+def parse_window(text: str | None, n_frames: int) -> tuple[int, int]:
+    """'START:STOP' (python-style, STOP exclusive, either may be empty) -> (start, stop)."""
+    if not text:
+        return 0, n_frames
+    try:
+        a, b = text.split(":")
+        start = int(a) if a else 0
+        stop = int(b) if b else n_frames
+    except ValueError:
+        raise ValueError(f"--frames: expected START:STOP (frame indices), got {text!r}") from None
+    if not 0 <= start < stop <= n_frames:
+        raise ValueError(f"--frames: window {start}:{stop} is outside the dataset's 0:{n_frames}")
+    return start, stop
+
+
+def make_tracker(name: str, scorer, model: GIDRM | None, budget: int | None = None, seed: int = 0, **opts):
+    """A tracker by name. ``budget`` (objective evaluations per frame) sizes the particle filter so
+    that baselines run at the same budget as GIDRMBO."""
+    if name == "gidrmbo":
+        if model is None:
+            raise ValueError("--model: the gidrmbo tracker needs a trained GIDRM model (gidrmbo train)")
+        return GIDRMBOTracker(model, scorer, params=MBOParams(**opts), seed=seed)
+    if name == "pf":
+        return ParticleFilter(scorer, n_particles=int(budget or 150), seed=seed, **opts)
+    raise ValueError(f"--tracker: unknown tracker {name!r}; expected one of gidrmbo, pf")
+
+
+def track(dataset, tracker, start: int, stop: int, skeleton: Skeleton, progress: bool = True,
+          occlude=None) -> dict:
+    """Run ``tracker`` over frames [start, stop) of ``dataset`` (initialised from the truth at ``start``).
+
+    The error of a frame is the HumanEva one: the 15 markers of the estimate (forward kinematics with
+    the tracker's ``skeleton``) against the dataset's true 3D markers, mean distance in mm.
+    ``occlude(t, masks) -> masks`` may blank or edit the observation of frame t.
+    """
+    truth = np.asarray(dataset.poses[start:stop])
+    tracker.init(truth[0])
+    est = [truth[0].copy()]
+    evals = [0]
+    t0 = time.perf_counter()
+    for t in tqdm(range(start + 1, stop), desc=type(tracker).__name__, disable=not progress, unit="frame"):
+        masks = list(np.asarray(dataset.silhouettes[t]))
+        if occlude is not None:
+            masks = occlude(t, masks)
+        before = tracker.evaluations
+        est.append(tracker.step(masks))
+        evals.append(tracker.evaluations - before)
+    seconds = time.perf_counter() - t0
+    est = np.array(est)
+    true_markers = np.asarray(dataset.markers3d[start:stop])
+    err = np.linalg.norm(markers(est, skeleton) - true_markers, axis=-1).mean(axis=-1)
+    return {"estimates": est, "truth": truth, "errors_mm": err, "evaluations": np.array(evals),
+            "seconds": seconds}
+
+
+def write_run(out, result: dict, settings: dict) -> Path:
+    out = Path(out)
+    tmp = out.with_name(out.name + ".partial")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    np.savez_compressed(tmp / "estimates.npz", estimates=result["estimates"], truth=result["truth"])
+    err = result["errors_mm"]
+    frames = len(err) - 1
+    doc = {"format": "gidrmbo-run", "version": 1, "software_version": __version__,
+           "layout_version": layout.LAYOUT_VERSION, "settings": settings,
+           "summary": metrics.summary(err[1:]) if frames else metrics.summary(err),
+           "errors_mm": [float(e) for e in err], "evaluations": [int(e) for e in result["evaluations"]],
+           "evaluations_per_frame": float(np.mean(result["evaluations"][1:])) if frames else 0.0,
+           "seconds": result["seconds"], "seconds_per_frame": result["seconds"] / max(frames, 1)}
+    (tmp / "run.json").write_text(json.dumps(doc, indent=2))
+    if out.exists():
+        shutil.rmtree(out)
+    os.replace(tmp, out)
+    return out
+
+
+def read_run(path) -> dict:
+    path = Path(path)
+    f = path / "run.json"
+    try:
+        doc = json.loads(f.read_text())
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{f}: missing (not a gidrmbo run directory)") from None
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{f}: not valid JSON ({e.msg} at line {e.lineno})") from None
+    if doc.get("format") != "gidrmbo-run":
+        raise ValueError(f"{f}: field 'format' must be 'gidrmbo-run'")
+    with np.load(path / "estimates.npz", allow_pickle=False) as z:
+        doc["estimates"], doc["truth"] = z["estimates"], z["truth"]
+    doc["path"] = str(path)
+    return doc
+
+
+def run_estimation(dataset_dir, out, tracker: str = "gidrmbo", model_path=None, frames: str | None = None,
+                   resolution=(160, 120), backend: str = "auto", subject: str | None = None, coarse: bool = True,
+                   budget: int | None = None, seed: int = 0, progress: bool = True) -> Path:
+    """Library entry of `gidrmbo estimate`: track a dataset, write a run directory, return its path.
+
+    The scorer's body is ``subject`` (default: the dataset's subject), coarse by default.
+    """
+    from render.scorer import Scorer
+
+    ds = open_dataset(dataset_dir)
+    start, stop = parse_window(frames, ds.n_frames)
+    model = GIDRM.load(model_path) if model_path else None
+    subj = subject or ds.subject
+    body = body_mod.get_body(subj, coarse=coarse)
+    with Scorer(body, ds.cameras, resolution=resolution, backend=backend) as scorer:
+        if budget is None and tracker != "gidrmbo":
+            budget = GIDRMBOTracker(model, scorer).evaluations_per_frame if model else 150
+        trk = make_tracker(tracker, scorer, model, budget=budget, seed=seed)
+        result = track(ds, trk, start, stop, body.skeleton, progress=progress)
+        backend_name = scorer.backend_name
+    settings = {"dataset": str(dataset_dir), "tracker": tracker, "model": str(model_path) if model_path else None,
+                "frames": [start, stop], "resolution": list(resolution), "backend": backend_name,
+                "scorer_body": body.name, "seed": seed, "budget": budget}
+    return write_run(out, result, settings)

@@ -1,0 +1,139 @@
+"""Reports of tracking runs: per-frame error curves (PNG), silhouette overlays (PNG), a summary
+table (Markdown and HTML) -- what a person would rather look at than read.
+
+Overlay colours per pixel: grey = observed and model agree (H), red = observed only (R),
+blue = model only (B).
+"""
+from __future__ import annotations
+
+import html
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from tools.experiments import read_run
+
+
+def error_curves(runs: list[dict], path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 3.6), dpi=120)
+    for r in runs:
+        e = np.asarray(r["errors_mm"])
+        s = r["summary"]
+        label = f"{run_label(r)}: mean {s['mean_mm']:.1f} mm, max {s['max_mm']:.1f} mm"
+        ax.plot(np.arange(r["settings"]["frames"][0], r["settings"]["frames"][0] + len(e)), e, label=label, lw=1.5)
+    ax.set_xlabel("frame")
+    ax.set_ylabel("15-marker error (mm)")
+    ax.set_ylim(bottom=0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    _save_fig(fig, path)
+    plt.close(fig)
+
+
+def _save_fig(fig, path) -> None:
+    path = Path(path)
+    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+    fig.savefig(tmp)
+    os.replace(tmp, path)
+
+
+def run_label(r: dict) -> str:
+    s = r["settings"]
+    return f"{s['tracker']} ({r['evaluations_per_frame']:.0f} evals/frame)"
+
+
+def overlay_tile(observed: np.ndarray, model: np.ndarray) -> np.ndarray:
+    """RGB uint8 (H, W, 3): grey where both, red observed only, blue model only, black neither."""
+    img = np.zeros(observed.shape + (3,), np.uint8)
+    img[observed & model] = (170, 170, 170)
+    img[observed & ~model] = (230, 40, 40)
+    img[~observed & model] = (40, 90, 230)
+    return img
+
+
+def overlays(run: dict, path, n_frames: int = 6, width: int = 320) -> None:
+    """A grid (frames x cameras) of observed vs estimated silhouettes at ``width`` px per tile."""
+    from PIL import Image, ImageDraw
+
+    from render.silhouettes import Renderer
+    from scenes.body import get_body
+    from tools.dataset import open_dataset
+
+    s = run["settings"]
+    ds = open_dataset(s["dataset"])
+    start = s["frames"][0]
+    T = len(run["estimates"])
+    picks = np.unique(np.linspace(0, T - 1, min(n_frames, T)).round().astype(int))
+    w0, h0 = ds.resolution
+    h = int(round(width * h0 / w0))
+    cams = [c.scaled(width, h) for c in ds.cameras]
+    body_name = s.get("scorer_body", ds.subject).replace("-coarse", "")
+    with Renderer(get_body(body_name), cams) as r:
+        model = r.render(run["estimates"][picks])["silhouette"]
+    rows = []
+    for k, t in enumerate(picks):
+        obs = np.asarray(ds.silhouettes[start + t])
+        tiles = []
+        for c in range(len(cams)):
+            o = np.asarray(Image.fromarray(obs[c]).resize((width, h), Image.Resampling.NEAREST))
+            tile = Image.fromarray(overlay_tile(o.astype(bool), model[k, c]))
+            d = ImageDraw.Draw(tile)
+            d.text((4, 4), f"{cams[c].name} frame {start + t}  {run['errors_mm'][t]:.0f} mm", fill=(255, 255, 255))
+            tiles.append(np.asarray(tile))
+        rows.append(np.concatenate(tiles, axis=1))
+    img = Image.fromarray(np.concatenate(rows, axis=0))
+    path = Path(path)
+    tmp = path.with_name(path.stem + ".tmp.png")
+    img.save(tmp)
+    os.replace(tmp, path)
+
+
+def summary_table(runs: list[dict]) -> tuple[str, str]:
+    """(markdown, html) tables: tracker, evaluations/frame, mean/std/max error, s/frame."""
+    head = ["run", "tracker", "evals/frame", "mean mm", "std mm", "max mm", "s/frame", "backend"]
+    rows = []
+    for r in runs:
+        s, m = r["settings"], r["summary"]
+        rows.append([Path(r["path"]).name, s["tracker"], f"{r['evaluations_per_frame']:.0f}", f"{m['mean_mm']:.1f}",
+                     f"{m['std_mm']:.1f}", f"{m['max_mm']:.1f}", f"{r['seconds_per_frame']:.3f}", s["backend"]])
+    md = "| " + " | ".join(head) + " |\n|" + "---|" * len(head) + "\n"
+    md += "".join("| " + " | ".join(r) + " |\n" for r in rows)
+    th = "".join(f"<th>{html.escape(h)}</th>" for h in head)
+    tr = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in rows)
+    return md, f"<table><tr>{th}</tr>{tr}</table>"
+
+
+def write_report(run_dirs: list, out, overlay_frames: int = 6) -> Path:
+    """Error curves, overlays of each run and a summary (report.md, report.html) into ``out``."""
+    runs = [read_run(p) for p in run_dirs]
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    error_curves(runs, out / "errors.png")
+    imgs = ["errors.png"]
+    for r in runs:
+        name = f"overlay_{Path(r['path']).name}.png"
+        overlays(r, out / name, overlay_frames)
+        imgs.append(name)
+    md, table = summary_table(runs)
+    md = "# gidrmbo report\n\n" + md + "\n" + "".join(f"![{i}]({i})\n\n" for i in imgs)
+    page = ("<!doctype html><meta charset='utf-8'><title>gidrmbo report</title>"
+            "<style>body{font-family:sans-serif;margin:2em}td,th{padding:4px 10px;border-bottom:1px solid #ccc}"
+            "</style><h1>gidrmbo report</h1>" + table +
+            "<p>Overlays: grey = observed and model, red = observed only, blue = model only.</p>" +
+            "".join(f"<p><img src='{i}' style='max-width:100%'></p>" for i in imgs))
+    for name, text in (("report.md", md), ("report.html", page)):
+        tmp = out / (name + ".tmp")
+        tmp.write_text(text)
+        os.replace(tmp, out / name)
+    (out / "summary.json").write_text(json.dumps([{"run": r["path"], "settings": r["settings"], **r["summary"],
+                                                   "evaluations_per_frame": r["evaluations_per_frame"]}
+                                                  for r in runs], indent=2))
+    return out
