@@ -24,8 +24,13 @@ _CLAMP = float(1 << 29)  # fixed-point clamp, 2**21 px
 
 @nb.njit(cache=True, inline="always")
 def _fix(x, w):
-    """Image coordinate (pixel centres at integers) -> fixed-point window coordinate."""
-    f = (x / w + 0.5) * SUB
+    """Homogeneous image coordinate x/w (pixel centres at integers) -> fixed-point window coordinate."""
+    return _fix_inv(x, 1.0 / w)
+
+
+@nb.njit(cache=True, inline="always")
+def _fix_inv(x, inv_w):
+    f = (x * inv_w + 0.5) * SUB
     if f > _CLAMP:
         f = _CLAMP
     elif f < -_CLAMP:
@@ -33,7 +38,7 @@ def _fix(x, w):
     return np.int64(np.floor(f + 0.5))
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, inline="always")
 def _raster(x0, y0, x1, y1, x2, y2, W, Hh, cov, bb):
     """Set cov[v * W + u] = 1 for every pixel centre inside a front-facing triangle (fixed-point window
     coordinates); grow the union box bb = [u0, u1, v0, v1]. Front faces have negative area in image
@@ -190,8 +195,9 @@ def _draw_view(verts, Pk, faces, near, far, W, Hh, cov, bb, fx, fy, hw):
             fx[v] = 0
             fy[v] = 0
         else:
-            fx[v] = _fix(hx, hz)
-            fy[v] = _fix(hy, hz)
+            inv = 1.0 / hz
+            fx[v] = _fix_inv(hx, inv)
+            fy[v] = _fix_inv(hy, inv)
     for f in range(faces.shape[0]):
         a = faces[f, 0]
         b = faces[f, 1]
