@@ -1,0 +1,60 @@
+"""The main job end to end, small: generate -> train -> estimate (GIDRMBO and PF) -> report."""
+import json
+
+import numpy as np
+import pytest
+
+from tools.cli import main
+from tools.experiments import read_run
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("pipeline")
+    assert main(["generate", "--scene", "walk-loop", "--frames", "10", "--fps", "20", "--resolution", "320x240",
+                 "--seed", "1", "--out", str(d / "ds"), "--quiet"]) == 0
+    assert main(["train", "--scene", "walk-loop", "--fps", "20", "--seed", "0", "--max-iter", "60",
+                 "--out", str(d / "model.npz"), "--quiet"]) == 0
+    return d
+
+
+def test_gidrmbo_tracks_and_beats_the_particle_filter_at_equal_budget(workdir):
+    for trk in ("gidrmbo", "pf"):
+        assert main(["estimate", str(workdir / "ds"), "--tracker", trk, "--model", str(workdir / "model.npz"),
+                     "--backend", "cpu", "--out", str(workdir / f"run_{trk}"), "--quiet"]) == 0
+    g, p = read_run(workdir / "run_gidrmbo"), read_run(workdir / "run_pf")
+    assert g["errors_mm"][0] == 0.0 and len(g["errors_mm"]) == 10
+    assert g["evaluations_per_frame"] == p["evaluations_per_frame"]  # same budget
+    assert g["summary"]["mean_mm"] < 60.0, g["summary"]
+    assert g["summary"]["mean_mm"] < p["summary"]["mean_mm"]
+    np.testing.assert_array_equal(g["truth"], p["truth"])
+    # reproducible: the same seed gives the same estimates
+    assert main(["estimate", str(workdir / "ds"), "--tracker", "gidrmbo", "--model", str(workdir / "model.npz"),
+                 "--backend", "cpu", "--out", str(workdir / "run_again"), "--quiet"]) == 0
+    np.testing.assert_array_equal(read_run(workdir / "run_again")["estimates"], g["estimates"])
+
+
+def test_report_writes_pictures_and_tables(workdir):
+    if not (workdir / "run_gidrmbo").exists():
+        pytest.skip("needs the runs of the tracking test")
+    out = workdir / "report"
+    assert main(["report", str(workdir / "run_gidrmbo"), str(workdir / "run_pf"), "--out", str(out),
+                 "--overlay-frames", "3"]) == 0
+    from PIL import Image
+
+    assert Image.open(out / "errors.png").size[0] > 500
+    ov = Image.open(out / "overlay_run_gidrmbo.png")
+    assert ov.size == (3 * 320, 3 * 240)
+    summary = json.loads((out / "summary.json").read_text())
+    assert [s["settings"]["tracker"] for s in summary] == ["gidrmbo", "pf"]
+    assert "gidrmbo" in (out / "report.html").read_text()
+
+
+def test_estimate_bad_input_is_one_line(workdir, capsys):
+    assert main(["estimate", str(workdir / "ds"), "--tracker", "gidrmbo", "--out", str(workdir / "x")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--model" in err and "\n" not in err
+    assert main(["estimate", str(workdir / "ds"), "--tracker", "pf", "--frames", "5:99",
+                 "--out", str(workdir / "x")]) == 2
+    assert "--frames" in capsys.readouterr().err
+    assert not (workdir / "x").exists()
