@@ -101,7 +101,9 @@ class ParticleFilter(_Tracker):
         if estimate not in ("mean", "best"):
             raise ValueError(f"estimate: expected 'mean' or 'best', got {estimate!r}")
         self.n_particles, self.temperature, self.estimate = n_particles, temperature, estimate
-        self.sigma = default_sigma() if sigma is None else np.asarray(sigma)
+        # default diffusion measured on the demo walk at 30 fps (1.3 m/s = 43 mm/frame): 15 mm/0.05 rad
+        # lost the body (560 mm), 40 mm/0.05/0.08 rad tracked best (144 mm) among those tried
+        self.sigma = default_sigma(40.0, 0.05, 0.08) if sigma is None else np.asarray(sigma)
         self.resample = resampling.SCHEMES[scheme]
 
     @property
