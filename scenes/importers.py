@@ -888,7 +888,7 @@ def gait_stats(motion: Motion, subject=None) -> dict:
             if hi > lo + 1:
                 seg = ac[lo:hi + 1]
                 peaks = [i for i in range(1, len(seg) - 1) if seg[i] >= seg[i - 1] and seg[i] > seg[i + 1]]
-                if peaks:
+                if peaks and max(seg[i] for i in peaks) > 0.3:
                     best = max(seg[i] for i in peaks)
                     pk = lo + next(i for i in peaks if seg[i] >= 0.8 * best)  # first strong peak
                     if ac[pk] > 0.3:
