@@ -260,36 +260,39 @@ def _render_kernel(S, rest, bidx, bw, faces, P, W, Hh, near, far, out):
             _draw_view(verts, P[k], faces, near, far, W, Hh, out[h, k], bb, fx, fy, hw)
 
 
+@nb.njit(cache=True)
+def _count_range(start, stop, S, rest, bidx, bw, faces, P, obs, obs_area, W, Hh, near, far, out):
+    """Counts for hypotheses start..stop-1 with scratch buffers of their own (one thread)."""
+    V = rest.shape[0]
+    verts = np.empty((V, 3))
+    fx = np.empty(V, np.int64)
+    fy = np.empty(V, np.int64)
+    hw = np.empty((V, 3))
+    cov = np.zeros(W * Hh, np.uint8)
+    bb = np.empty(4, np.int64)
+    acc = np.zeros(2, np.int64)
+    for h in range(start, stop):
+        _skin(S[h], rest, bidx, bw, verts)
+        for k in range(P.shape[0]):
+            _reset_box(bb, W, Hh)
+            _draw_view(verts, P[k], faces, near, far, W, Hh, cov, bb, fx, fy, hw)
+            _count_clear(cov, obs[k], bb, W, acc)
+            out[h, k, 0] = obs_area[k] - acc[1]
+            out[h, k, 1] = acc[0]
+            out[h, k, 2] = acc[1]
+
+
 @nb.njit(parallel=True, cache=True)
 def _counts_kernel(S, rest, bidx, bw, faces, P, obs, obs_area, W, Hh, near, far, out, nblocks):
     """S (n,J,3,4), rest (V,3), bidx (V,4), bw (V,4), faces (F,3), P (Nv,3,4) = K [R|t],
-    obs (Nv, H*W) uint8, obs_area (Nv,) -> out (n, Nv, 3) R, B, H."""
+    obs (Nv, H*W) uint8, obs_area (Nv,) -> out (n, Nv, 3) R, B, H; blocks of hypotheses in parallel."""
     n = S.shape[0]
-    V = rest.shape[0]
-    Fn = faces.shape[0]
-    Nv = P.shape[0]
     per = (n + nblocks - 1) // nblocks
     for blk in nb.prange(nblocks):
         start = blk * per
         stop = min(n, start + per)
-        if start >= stop:
-            continue
-        verts = np.empty((V, 3))
-        fx = np.empty(V, np.int64)
-        fy = np.empty(V, np.int64)
-        hw = np.empty((V, 3))
-        cov = np.zeros(W * Hh, np.uint8)
-        bb = np.empty(4, np.int64)
-        acc = np.zeros(2, np.int64)
-        for h in range(start, stop):
-            _skin(S[h], rest, bidx, bw, verts)
-            for k in range(Nv):
-                _reset_box(bb, W, Hh)
-                _draw_view(verts, P[k], faces, near, far, W, Hh, cov, bb, fx, fy, hw)
-                _count_clear(cov, obs[k], bb, W, acc)
-                out[h, k, 0] = obs_area[k] - acc[1]
-                out[h, k, 1] = acc[0]
-                out[h, k, 2] = acc[1]
+        if start < stop:
+            _count_range(start, stop, S, rest, bidx, bw, faces, P, obs, obs_area, W, Hh, near, far, out)
 
 
 class CpuBackend:
@@ -307,6 +310,7 @@ class CpuBackend:
         self.P = np.ascontiguousarray(np.stack([c.K @ np.hstack([c.R, c.t[:, None]]) for c in cameras]))
         self.nv = len(cameras)
         self.threads = threads
+        self.parallel_from = 16  # hypotheses per call from which the parallel kernel is used
         self.set_observed(np.zeros((self.nv, self.height, self.width), bool))
 
     def set_observed(self, masks: np.ndarray) -> None:
@@ -322,10 +326,13 @@ class CpuBackend:
         out = np.zeros((n, self.nv, 3), np.int64)
         if n == 0:
             return out
+        args = (S, self.rest, self.bidx, self.bw, self.faces, self.P, self.obs, self.obs_area,
+                self.width, self.height, self.near, self.far, out)
         threads = self.threads or nb.get_num_threads()
-        nblocks = max(1, min(n, 4 * threads))
-        _counts_kernel(S, self.rest, self.bidx, self.bw, self.faces, self.P, self.obs, self.obs_area,
-                       self.width, self.height, self.near, self.far, out, nblocks)
+        if threads == 1 or n < self.parallel_from:
+            _count_range(0, n, *args)  # small batches: waking the thread pool costs more than it saves
+        else:
+            _counts_kernel(*args, max(1, min(n, 4 * threads)))
         return out
 
     def render(self, S: np.ndarray) -> np.ndarray:

@@ -1,0 +1,41 @@
+"""`gidrmbo bench scorer [--json]`: side-by-side speed of the projection scorer backends."""
+from __future__ import annotations
+
+
+def bench_scorer_cmd(args) -> int:
+    import json
+
+    from tools.bench import MAIN_BACKENDS, bench_scorer, format_scorer
+
+    backends = tuple(args.backends.split(",")) if args.backends else MAIN_BACKENDS
+    bad = [b for b in backends if b not in MAIN_BACKENDS]
+    if bad:
+        raise ValueError(f"--backends: unknown backend {bad[0]!r}; expected a comma list of {','.join(MAIN_BACKENDS)}")
+    try:
+        w, h = (int(x) for x in args.resolution.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"--resolution: expected WIDTHxHEIGHT in px, e.g. 160x120, got {args.resolution!r}") from None
+    if args.batch < 1 or args.min_time <= 0:
+        raise ValueError("--batch must be >= 1 and --min-time > 0")
+    res = bench_scorer(backends, subject=args.subject, coarse=not args.full_body, resolution=(w, h),
+                       batch=args.batch, min_time=args.min_time, sweep=not args.no_sweep,
+                       progress=not args.no_progress)
+    print(json.dumps(res, indent=2) if args.json else format_scorer(res))
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("bench", help="benchmarks (hypotheses per second of the scorer backends)")
+    bsub = p.add_subparsers(dest="bench", metavar="WHAT")
+    s = bsub.add_parser("scorer", help="cpu / gl batched / gl one at a time / reference (pyrender), side by side")
+    s.add_argument("--json", action="store_true", help="print the result as JSON (keys hyp_per_s, ratio_vs_reference)")
+    s.add_argument("--backends", default="", help=f"comma list (default: all of cpu,gl,gl_single,reference)")
+    s.add_argument("--resolution", default="160x120", help="scoring resolution WIDTHxHEIGHT px (default 160x120)")
+    s.add_argument("--batch", type=int, default=1024, help="hypotheses per call (default 1024)")
+    s.add_argument("--subject", default="S1", help="body subject (default S1)")
+    s.add_argument("--full-body", action="store_true", help="use the full body instead of the coarse scorer body")
+    s.add_argument("--min-time", type=float, default=0.5, help="seconds per timed repeat (default 0.5)")
+    s.add_argument("--no-sweep", action="store_true", help="skip the batch-size and resolution sweeps")
+    s.add_argument("--no-progress", action="store_true", help="no progress bar")
+    s.set_defaults(func=bench_scorer_cmd)
+    p.set_defaults(func=lambda args: (p.print_help(), 1)[1])
