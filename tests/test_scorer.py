@@ -265,3 +265,14 @@ def test_auto_backend_and_bad_input(body, cams, cpu_scorer):
         cpu_scorer.counts(np.zeros((3, 39)))
     with pytest.raises(ValueError, match=r"silhouettes\[1\]"):
         cpu_scorer.observe([None, np.zeros(5), None])
+
+
+def test_bench_scorer_reports_rates_and_ratios():
+    from tools.bench import bench_scorer, format_scorer
+
+    res = bench_scorer(backends=("cpu", "gl"), batch=32, min_time=0.05, sweep=False, progress=False)
+    assert set(res["hyp_per_s"]) == {"cpu", "gl"} and all(v > 0 for v in res["hyp_per_s"].values())
+    assert res["ratio_vs_reference"] == {"cpu": None, "gl": None}  # no reference measured
+    assert res["agreement"]["cpu"] <= 0.002 + 1 / 200
+    assert res["triangles"] == get_body("S1", coarse=True).n_triangles
+    assert "hyp/s" in format_scorer(res)
