@@ -34,6 +34,7 @@ from scenes import layout
 FORMAT = "gidrmbo-gidrm"
 FORMAT_VERSION = 1
 SUBVECTORS = ("root", "pose")
+CYCLIC = ("none", "pose", "root", "both")
 
 
 def root_features(Yr: np.ndarray, lever_mm: float) -> np.ndarray:
@@ -173,7 +174,10 @@ class GIDRM:
     Parameters: ``q`` latent dimension (3, paper); ``balanced`` GPDM; ``kappa``; ``max_iter`` of each
     GPDM fit; ``epsilon`` / ``rel_epsilon`` / ``width`` / ``width_scale`` of the back-mappings (see
     :class:`OLSBackMap`; the same relative settings for both sub-vectors); ``lever_mm`` weight of the
-    root angles; ``seed``; ``verbose`` shows tqdm bars.
+    root angles; ``cyclic`` which sub-vectors' training sequences are closed cycles ("pose", default:
+    a window of whole gait cycles closes the pose ring; the root position of a real take does not
+    return, so its ring stays open; "both" for a closed path such as the walk-loop scene; "none");
+    ``seed``; ``verbose`` shows tqdm bars.
 
     Learned: ``root_`` and ``pose_`` (:class:`SubVectorModel`), ``training_`` (one dict per training
     motion: source, fps, subject, frames).
@@ -181,14 +185,20 @@ class GIDRM:
 
     def __init__(self, q: int = 3, balanced: bool = True, kappa: float = 1e3, max_iter: int = 300,
                  epsilon: float | None = None, rel_epsilon: float = 1e-3, width: float | None = None,
-                 width_scale: float = 0.5, lever_mm: float = 1000.0, seed: int = 0, verbose: bool = False):
+                 width_scale: float = 0.5, lever_mm: float = 1000.0, cyclic: str = "pose", noise_floor: float = 1e-8,
+                 seed: int = 0,
+                 verbose: bool = False):
+        if cyclic not in CYCLIC:
+            raise ValueError(f"GIDRM: cyclic must be one of {', '.join(CYCLIC)}, got {cyclic!r}")
+        self.cyclic, self.noise_floor = cyclic, noise_floor
         self.q, self.balanced, self.kappa, self.max_iter = q, balanced, kappa, max_iter
         self.epsilon, self.rel_epsilon, self.width, self.width_scale = epsilon, rel_epsilon, width, width_scale
         self.lever_mm, self.seed, self.verbose = lever_mm, seed, verbose
 
     def get_params(self) -> dict:
         return {k: getattr(self, k) for k in ("q", "balanced", "kappa", "max_iter", "epsilon", "rel_epsilon",
-                                                "width", "width_scale", "lever_mm", "seed", "verbose")}
+                                                "width", "width_scale", "lever_mm", "cyclic", "noise_floor", "seed",
+                                                "verbose")}
 
     def fit(self, motions) -> "GIDRM":
         """Fit both sub-vector models to one or more motions (Motion or (n, 40) arrays, time order)."""
@@ -196,7 +206,7 @@ class GIDRM:
         for name in SUBVECTORS:
             sub = SubVectorModel(name, self.lever_mm)
             gp = GPDM(q=self.q, balanced=self.balanced, kappa=self.kappa, max_iter=self.max_iter, seed=self.seed,
-                      verbose=self.verbose)
+                      verbose=self.verbose, cyclic=self.cyclic in (name, "both"), noise_floor=self.noise_floor)
             bm = OLSBackMap(epsilon=self.epsilon, width=self.width, rel_epsilon=self.rel_epsilon,
                             width_scale=self.width_scale)
             sub.fit([s[:, sub.slice] for s in seqs], gp, bm)
@@ -297,3 +307,37 @@ def gait_period(Y, min_frames: int = 10, max_frames: int | None = None) -> int:
         raise ValueError(f"gait_period: no periodic structure found in {n} frames")
     top = max(seg[i] for i in loc_max)
     return int(lags[next(i for i in loc_max if seg[i] >= 0.8 * top)])  # first peak near the highest
+
+
+def cycle_window(Y, cycles: int = 1, search: tuple[int, int] | None = None, period: int | None = None,
+                 stride: int = 1) -> tuple[int, int]:
+    """A window [start, stop) of ``cycles`` whole gait cycles whose pose comes back to where it began.
+
+    Searches starts in ``search`` (default: the first period) and stops within +-1/6 period of
+    ``start + cycles * period`` (``period`` from :func:`gait_period` by default), both on the ``stride``
+    grid the model will be trained on, and returns the pair with the smallest pose gap
+    ``|pose[stop] - pose[start]|`` (radians, 34 joint angles). ``stop`` is exclusive: frame ``stop`` is
+    the one that repeats frame ``start``.
+    """
+    Y = layout.validate_poses(Y)
+    n = len(Y)
+    P = period or gait_period(Y)
+    a, b = search if search is not None else (0, P)
+    if not (0 <= a < b <= n):
+        raise ValueError(f"cycle_window: search range {a}:{b} is outside 0..{n}")
+    half = max(1, P // 6)
+    best = None
+    for start in range(a, b):
+        k = np.arange(cycles * P - half, cycles * P + half + 1)
+        k = k[k % stride == 0]
+        stops = start + k
+        stops = stops[stops < n]
+        if not len(stops):
+            continue
+        d = np.linalg.norm(Y[stops, layout.POSE] - Y[start, layout.POSE], axis=1)
+        j = int(np.argmin(d))
+        if best is None or d[j] < best[0]:
+            best = (float(d[j]), start, int(stops[j]))
+    if best is None:
+        raise ValueError(f"cycle_window: {n} frames are too few for {cycles} cycle(s) of {P} frames")
+    return best[1], best[2]

@@ -45,21 +45,30 @@ def _as_sequences(sequences) -> list[np.ndarray]:
     return seqs
 
 
-def dynamics_indices(lengths) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def dynamics_indices(lengths, cyclic: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Row indices (into the stacked sequences) of the dynamics inputs x_t, outputs x_t+1 and each
-    sequence's first frame. No pair links one sequence's end to the next one's start."""
+    sequence's first frame. No pair links one sequence's end to the next one's start; with ``cyclic``
+    each sequence (of >= 3 frames) is one closed cycle: its last frame also steps to its own first."""
     lengths = [int(n) for n in lengths]
     starts = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(int)
-    ins = np.concatenate([np.arange(s, s + n - 1) for s, n in zip(starts, lengths)] or [np.zeros(0, int)])
-    outs = ins + 1
+    ins, outs = [], []
+    for s, n in zip(starts, lengths):
+        ins.append(np.arange(s, s + n - 1))
+        outs.append(np.arange(s + 1, s + n))
+        if cyclic and n >= 3:
+            ins.append(np.array([s + n - 1]))
+            outs.append(np.array([s]))
+    ins = np.concatenate(ins) if ins else np.zeros(0, int)
+    outs = np.concatenate(outs) if outs else np.zeros(0, int)
     return ins.astype(int), outs.astype(int), starts
 
 
-def objective(X, log_beta, log_alpha, log_w, Y, lengths, lam: float, kappa: float = 1e3):
+def objective(X, log_beta, log_alpha, log_w, Y, lengths, lam: float, kappa: float = 1e3, cyclic: bool = False):
     """Negative log posterior of the spec and its gradients.
 
     X (N, q) latent points, Y (N, D) centred data, lengths of the stacked sequences, ``lam`` the weight
-    of the dynamics term (D/q: balanced). Returns ``(L, dX, dlog_beta, dlog_alpha, dlog_w)``.
+    of the dynamics term (D/q: balanced), ``cyclic`` closes each sequence into a cycle (see
+    :func:`dynamics_indices`). Returns ``(L, dX, dlog_beta, dlog_alpha, dlog_w)``.
     """
     X = np.asarray(X, dtype=np.float64)
     N, q = X.shape
@@ -84,7 +93,7 @@ def objective(X, log_beta, log_alpha, log_w, Y, lengths, lam: float, kappa: floa
     dlw = quad_m - N + w ** 2 / kappa ** 2
 
     # --- dynamics term: p(X | alpha), weighted by lam ---
-    ins, outs, firsts = dynamics_indices(lengths)
+    ins, outs, firsts = dynamics_indices(lengths, cyclic)
     dla = np.ones(N_ALPHA)
     if len(ins):
         Xi, Xo = X[ins], X[outs]
@@ -117,7 +126,9 @@ class GPDM:
     Parameters: ``q`` latent dimension; ``balanced`` weights the dynamics term by D/q (default; without
     it the dynamics barely shape X when D >> q); ``kappa`` the width of the prior on W; ``max_iter``
     L-BFGS-B iterations; ``seed`` breaks PCA ties (tiny random rotation-free jitter of the start);
-    ``verbose`` shows a tqdm bar.
+    ``verbose`` shows a tqdm bar; ``cyclic`` treats each training sequence as one closed cycle (the
+    dynamics also step from its last frame to its first; use it for windows of whole gait cycles: it
+    closes the latent ring, which a plain GPDM leaves open by the cycle-to-cycle variation).
 
     Learned attributes: ``X_`` (N, q), ``beta_`` (2,), ``alpha_`` (4,), ``w_`` (D,), ``mean_`` (D,),
     ``Y_`` (N, D) centred training data, ``lengths_`` per-sequence frame counts, ``n_iter_``,
@@ -125,7 +136,8 @@ class GPDM:
     """
 
     def __init__(self, q: int = 3, balanced: bool = True, kappa: float = 1e3, max_iter: int = 300,
-                 seed: int = 0, verbose: bool = False):
+                 seed: int = 0, verbose: bool = False, cyclic: bool = False, noise_floor: float = 1e-8):
+        self.cyclic, self.noise_floor = bool(cyclic), float(noise_floor)
         self.q, self.balanced, self.kappa, self.max_iter = int(q), bool(balanced), float(kappa), int(max_iter)
         self.seed, self.verbose = int(seed), bool(verbose)
 
@@ -163,17 +175,21 @@ class GPDM:
         theta0 = np.concatenate([X0.ravel(), np.log([1.0, 100.0]), np.log([1.0, 1.0, 1.0, 1e3]), np.log(w0)])
         nX = N * q
         big = np.inf
-        bounds = [(-big, big)] * nX + [(np.log(1e-4), np.log(1e8))] * (N_BETA + N_ALPHA) + \
-                 [(np.log(1e-8), np.log(1e8))] * D
+        hi_noise = np.log(1.0 / self.noise_floor)  # noise precisions beta2, alpha4 at most 1/noise_floor
+        kb = [(np.log(1e-4), np.log(1e8))] * (N_BETA + N_ALPHA)
+        kb[1] = kb[N_BETA + 3] = (np.log(1e-4), hi_noise)
+        bounds = [(-big, big)] * nX + kb + [(np.log(1e-8), np.log(1e8))] * D
+        lo, hi = np.array([b[0] for b in bounds]), np.array([b[1] for b in bounds])
+        theta0 = np.clip(theta0, lo, hi)
         lam = D / q if self.balanced else 1.0
-        Yc, lengths, kappa = self.Y_, self.lengths_, self.kappa
+        Yc, lengths, kappa, cyclic = self.Y_, self.lengths_, self.kappa, self.cyclic
 
         def fun(theta):
             X = theta[:nX].reshape(N, q)
             lb = theta[nX:nX + N_BETA]
             la = theta[nX + N_BETA:nX + N_BETA + N_ALPHA]
             lw = theta[nX + N_BETA + N_ALPHA:]
-            L, dX, dlb, dla, dlw = objective(X, lb, la, lw, Yc, lengths, lam, kappa)
+            L, dX, dlb, dla, dlw = objective(X, lb, la, lw, Yc, lengths, lam, kappa, cyclic)
             return L, np.concatenate([dX.ravel(), dlb, dla, dlw])
 
         bar = tqdm(total=self.max_iter, desc=f"GPDM N={N} D={D}", disable=not self.verbose, leave=False)
@@ -195,7 +211,7 @@ class GPDM:
         Ky = kr.k_y(self.X_, None, self.beta_)
         self._Ly, _ = kr.cholesky(Ky)
         self._KiY = kr.chol_solve(self._Ly, self.Y_)
-        ins, outs, _ = dynamics_indices(self.lengths_)
+        ins, outs, _ = dynamics_indices(self.lengths_, self.cyclic)
         self._dyn_in, self._dyn_out = self.X_[ins], self.X_[outs]
         if len(ins):
             self._Lx, _ = kr.cholesky(kr.k_x(self._dyn_in, None, self.alpha_))
@@ -259,7 +275,8 @@ class GPDM:
         """(JSON-able settings, arrays) describing the fitted model."""
         self._check()
         meta = {"q": self.q, "balanced": self.balanced, "kappa": self.kappa, "max_iter": self.max_iter,
-                "seed": self.seed, "n_iter": self.n_iter_, "objective": self.objective_}
+                "seed": self.seed, "cyclic": self.cyclic, "noise_floor": self.noise_floor, "n_iter": self.n_iter_,
+                "objective": self.objective_}
         arrays = {"X": self.X_, "beta": self.beta_, "alpha": self.alpha_, "w": self.w_, "mean": self.mean_,
                   "Y": self.Y_, "lengths": self.lengths_}
         return meta, arrays
@@ -267,7 +284,8 @@ class GPDM:
     @classmethod
     def from_state(cls, meta: dict, arrays: dict) -> "GPDM":
         m = cls(q=meta["q"], balanced=meta["balanced"], kappa=meta["kappa"], max_iter=meta["max_iter"],
-                seed=meta["seed"])
+                seed=meta["seed"], cyclic=meta.get("cyclic", False),
+                noise_floor=meta.get("noise_floor", 1e-8))
         m.X_, m.beta_, m.alpha_, m.w_ = (np.asarray(arrays[k], dtype=np.float64) for k in ("X", "beta", "alpha", "w"))
         m.mean_, m.Y_ = np.asarray(arrays["mean"], np.float64), np.asarray(arrays["Y"], np.float64)
         m.lengths_ = np.asarray(arrays["lengths"], dtype=int)

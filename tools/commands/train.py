@@ -1,0 +1,119 @@
+"""`gidrmbo train`: fit a GIDRM (GPDM + OLS back-mapping per sub-vector) to a motion and save it."""
+from __future__ import annotations
+
+import importlib
+import time
+from pathlib import Path
+
+
+def parse_window(text: str | None, n: int, where: str = "--window"):
+    """'START:STOP' (either side may be empty; negative counts from the end) -> (start, stop)."""
+    if text is None:
+        return 0, n
+    parts = text.split(":")
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        start = int(parts[0]) if parts[0].strip() else 0
+        stop = int(parts[1]) if parts[1].strip() else n
+    except ValueError:
+        raise ValueError(f"{where}: expected START:STOP frame numbers, e.g. 0:260, got {text!r}") from None
+    start, stop = (start + n if start < 0 else start), (stop + n if stop < 0 else stop)
+    if not 0 <= start < stop <= n:
+        raise ValueError(f"{where}: window {text!r} is outside the motion's frames 0..{n}")
+    return start, stop
+
+
+def _importers():
+    try:
+        return importlib.import_module("scenes.importers")
+    except ImportError:
+        return None
+
+
+def load_motion_file(path: str, fps: float | None = None, subject: str = "S1"):
+    """A Motion from a file: gidrmbo .npz, or any format scenes.importers understands (DeepMimic .txt/.json)."""
+    from scenes.motion import Motion
+
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"{p}: no such motion file")
+    imp = _importers()
+    if imp is not None and hasattr(imp, "load_motion"):
+        return imp.load_motion(p, fps=fps, subject=subject)
+    elif p.suffix.lower() == ".npz":
+        m = Motion.load(p)
+    elif p.suffix.lower() in (".txt", ".json") and imp is not None and hasattr(imp, "load_deepmimic"):
+        m = imp.load_deepmimic(p, subject=subject)
+    else:
+        raise ValueError(f"{p}: unsupported motion file; expected a gidrmbo .npz or a DeepMimic .txt/.json")
+    return m.resample(fps) if fps else m
+
+
+def make_scene_motion(name: str, frames: int | None = None, fps: float | None = None, subject: str = "S1",
+                      seed: int = 0):
+    try:
+        presets = importlib.import_module("scenes.presets")
+    except ImportError:
+        raise ValueError(f"--scene {name!r}: synthetic scenes are not available (scenes.presets missing)") from None
+    kw = {"frames": frames, "subject": subject, "seed": seed}
+    if fps:
+        kw["fps"] = fps
+    return presets.make_scene(name, **kw)
+
+
+def resolve_motion(motion: str | None = None, scene: str | None = None, fps: float | None = None,
+                   frames: int | None = None, subject: str = "S1", seed: int = 0, window: str | None = None,
+                   where: str = "--window"):
+    """The motion named on the command line (file or scene), resampled and windowed."""
+    if (motion is None) == (scene is None):
+        raise ValueError("give exactly one of --motion FILE or --scene NAME")
+    m = load_motion_file(motion, fps, subject) if motion else make_scene_motion(scene, frames, fps, subject, seed)
+    if window is not None:
+        m = m.window(*parse_window(window, len(m), where))
+    return m
+
+
+def run(args) -> int:
+    from estimator.gidrm import GIDRM
+
+    m = resolve_motion(args.motion, args.scene, args.fps, args.frames, args.subject, args.seed, args.window)
+    if len(m) < 10:
+        raise ValueError(f"--window: need at least 10 training frames, got {len(m)}")
+    model = GIDRM(max_iter=args.max_iter, balanced=not args.unbalanced, rel_epsilon=args.rel_epsilon,
+                  width_scale=args.width_scale, seed=args.seed, verbose=not args.quiet)
+    t0 = time.perf_counter()
+    model.fit(m)
+    dt = time.perf_counter() - t0
+    model.save(args.out)
+    if not args.quiet:
+        for sub in (model.root_, model.pose_):
+            bm = sub.backmap_
+            print(f"{sub.name}: N={len(sub.X_)} D={sub.gpdm_.Y_.shape[1]} iterations={sub.gpdm_.n_iter_} "
+                  f"back-map N_k={bm.n_centres_} mse={bm.mse_:.3g} (epsilon {bm.epsilon_:.3g})")
+        print(f"fitted {len(m)} frames of {m.source} at {m.fps:g} fps in {dt:.1f} s -> {args.out}")
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("train", help="fit a GIDRM (GPDM + OLS back-mapping per sub-vector) to a motion",
+                       description="Fit one GPDM and one OLS back-mapping per sub-vector (root 0:6, pose 6:40) "
+                                   "to the training frames and save the model as one .npz.")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--motion", metavar="FILE", help="motion file: gidrmbo .npz or DeepMimic .txt/.json")
+    src.add_argument("--scene", metavar="NAME", help="synthetic scene name (e.g. walk-loop, jog-loop)")
+    p.add_argument("--window", metavar="START:STOP", help="training frames [START, STOP) after resampling; "
+                   "choose a whole number of gait cycles for a closed ring")
+    p.add_argument("--fps", type=float, help="resample the motion to this frame rate first")
+    p.add_argument("--frames", type=int, help="frames to generate for --scene (default: the scene's own)")
+    p.add_argument("--subject", default="S1", help="subject for --scene or DeepMimic imports (default S1)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-iter", type=int, default=300, help="L-BFGS-B iterations per GPDM (default 300)")
+    p.add_argument("--rel-epsilon", type=float, default=1e-3,
+                   help="back-mapping stop: training MSE below this times the latent variance (default 1e-3)")
+    p.add_argument("--width-scale", type=float, default=0.5,
+                   help="RBF width as a multiple of the median pairwise feature distance (default 0.5)")
+    p.add_argument("--unbalanced", action="store_true", help="plain GPDM (dynamics term not weighted by D/q)")
+    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--out", required=True, metavar="MODEL", help="output model .npz")
+    p.set_defaults(func=run)
