@@ -96,11 +96,21 @@ SUBJECTS: dict[str, Subject] = {
 }
 
 
+# Subjects measured from external assets, imported only when asked for ("module:function").
+EXTERNAL_SUBJECTS: dict[str, str] = {"MH": "scenes.makehuman:mh_subject"}
+
+
 def get_subject(name: str) -> Subject:
-    try:
+    """A built-in subject (S1-S3) or an external one (MH, fetched on first use)."""
+    if name in SUBJECTS:
         return SUBJECTS[name]
-    except KeyError:
-        raise KeyError(f"subject: unknown subject {name!r}; expected one of {', '.join(SUBJECTS)}") from None
+    if name in EXTERNAL_SUBJECTS:
+        import importlib
+
+        mod, fn = EXTERNAL_SUBJECTS[name].split(":")
+        return getattr(importlib.import_module(mod), fn)()
+    raise KeyError(f"subject: unknown subject {name!r}; expected one of "
+                   f"{', '.join(list(SUBJECTS) + list(EXTERNAL_SUBJECTS))}")
 
 
 @dataclass(frozen=True)

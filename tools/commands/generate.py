@@ -131,11 +131,15 @@ def generate(args) -> int:
     body = get_body(motion.subject, coarse=False)
     if args.scene:
         source = {"type": "scene", "name": args.scene, "description": motion.source}
-        attributions = [PROCEDURAL_ATTRIBUTION]
+        attributions = [str(a) for a in np.atleast_1d(motion.meta.get("attribution", []))] or [PROCEDURAL_ATTRIBUTION]
     else:
         source = {"type": "motion", "path": str(args.motion), "sha256": _file_sha256(args.motion),
                   "source": motion.source}
         attributions = [str(a) for a in np.atleast_1d(motion.meta.get("attribution", []))]
+    if motion.subject == "MH":  # the body itself is third-party data
+        from scenes.assets import attributions as asset_attributions
+
+        attributions.append(asset_attributions()["makehuman"]["attribution"])
     params = {"subject": motion.subject, "fps": motion.fps, "depth": bool(args.depth), "parts": bool(args.parts),
               "chunk": args.chunk, "body_triangles": body.n_triangles, "layout": layout.LAYOUT_VERSION,
               "software": __version__}
