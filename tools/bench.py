@@ -4,7 +4,8 @@ One hypothesis = one 40-dim pose scored in every view (3 views of the humaneva3 
 hypotheses are a tracker's: Gaussian perturbations (root 100 mm, joints 0.2 rad) of a pose whose own
 rendering is the observation. All backends score the same hypotheses in one run; their counts are
 compared, and the rates are reported with their ratio to ``reference`` (pyrender, one render per
-hypothesis per view). Rates are wall-clock medians over repeats of at least ``min_time`` seconds.
+hypothesis per view). Rates are wall-clock, the best of 5 repeats of at least ``min_time / 2`` s
+(reference: best of 3 passes), so other load on the machine disturbs them as little as possible.
 """
 from __future__ import annotations
 
@@ -35,8 +36,11 @@ def tracker_hypotheses(body, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndar
     return y, layout.clip_to_limits(Y)
 
 
-def _rate(fn, n: int, min_time: float, repeats: int = 3) -> float:
-    """Median hypotheses/s of fn() (which scores n hypotheses), each repeat lasting >= min_time s."""
+def _rate(fn, n: int, min_time: float, repeats: int = 5) -> float:
+    """Best hypotheses/s of fn() (which scores n hypotheses) over repeats lasting >= min_time s each.
+
+    Best-of rather than the mean: on a shared machine the other processes only ever slow a repeat down.
+    """
     rates = []
     for _ in range(repeats):
         calls, t0 = 0, time.perf_counter()
@@ -47,7 +51,7 @@ def _rate(fn, n: int, min_time: float, repeats: int = 3) -> float:
             if dt >= min_time:
                 break
         rates.append(calls * n / dt)
-    return float(np.median(rates))
+    return float(np.max(rates))
 
 
 def _make(body, cams, res, backend, ctx=None):
@@ -61,7 +65,7 @@ def _make(body, cams, res, backend, ctx=None):
 
 
 def bench_scorer(backends=MAIN_BACKENDS, subject: str = "S1", coarse: bool = True, resolution=(160, 120),
-                 batch: int = 1024, min_time: float = 0.5, sweep: bool = True, reference_n: int = 48,
+                 batch: int = 1024, min_time: float = 0.5, sweep: bool = True, reference_n: int = 24,
                  progress: bool = True, seed: int = 0) -> dict:
     """Measure the scorer backends side by side; returns a JSON-ready dict.
 
@@ -121,7 +125,10 @@ def bench_scorer(backends=MAIN_BACKENDS, subject: str = "S1", coarse: bool = Tru
             s.counts(Yn[: min(n, 4)])  # warm-up (JIT, shader compile, worker start)
             if kind == "main":
                 counts[b] = s.counts(Yn)
-                rate = _rate(lambda: s.counts(Yn), n, min_time if b != "reference" else 0.0, 1 if b == "reference" else 3)
+                if b == "reference":  # slow: three single passes over reference_n hypotheses
+                    rate = _rate(lambda: s.counts(Yn), n, 0.0, 3)
+                else:
+                    rate = _rate(lambda: s.counts(Yn), n, min_time / 2)
                 out["hyp_per_s"][b] = rate
             elif kind == "batch":
                 out["sweep_batch"].setdefault(b, {})[str(m)] = _rate(lambda: s.counts(Yn), n, min_time / 2)
