@@ -44,7 +44,7 @@ class OLSBackMap:
     """
 
     def __init__(self, epsilon: float | None = None, width: float | None = None, rel_epsilon: float = 1e-3,
-                 width_scale: float = 0.5, max_centres: int | None = None):
+                 width_scale: float = 1.0, max_centres: int | None = None):
         self.epsilon, self.width, self.rel_epsilon, self.width_scale = epsilon, width, rel_epsilon, width_scale
         self.max_centres = max_centres
 

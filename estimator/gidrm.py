@@ -185,7 +185,7 @@ class GIDRM:
 
     def __init__(self, q: int = 3, balanced: bool = True, kappa: float = 1e3, max_iter: int = 300,
                  epsilon: float | None = None, rel_epsilon: float = 1e-3, width: float | None = None,
-                 width_scale: float = 0.5, lever_mm: float = 1000.0, cyclic: str = "pose", noise_floor: float = 1e-8,
+                 width_scale: float = 1.0, lever_mm: float = 1000.0, cyclic: str = "pose", noise_floor: float = 1e-8,
                  seed: int = 0,
                  verbose: bool = False):
         if cyclic not in CYCLIC:

@@ -85,7 +85,7 @@ def test_default_width_and_epsilon_are_data_driven():
     m = OLSBackMap(width_scale=0.5, rel_epsilon=1e-3).fit(Y, X)
     assert np.isclose(m.width_, 0.5 * median_distance(Y))
     assert np.isclose(m.epsilon_, 1e-3 * np.mean(np.var(X, axis=0)))
-    m10 = OLSBackMap().fit(10 * Y, X)  # width follows the data's scale: same selection
+    m10 = OLSBackMap(width_scale=0.5, rel_epsilon=1e-3).fit(10 * Y, X)  # width follows the data's scale: same selection
     assert m10.centre_index_.tolist() == m.centre_index_.tolist()
 
 

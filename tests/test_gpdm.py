@@ -18,7 +18,7 @@ def _problem(seed=0, lengths=(9, 7), q=3, D=5):
     return X, lb, la, lw, Y, list(lengths)
 
 
-def _numeric(args, idx, Y, lengths, lam, h=1e-6):
+def _numeric(args, idx, Y, lengths, lam, h=1e-6, cyclic=False):
     base = args[idx]
     out = np.zeros_like(base)
     for i in np.ndindex(base.shape):
@@ -26,18 +26,18 @@ def _numeric(args, idx, Y, lengths, lam, h=1e-6):
         for sgn in (1, -1):
             a = [x.copy() for x in args]
             a[idx][i] += sgn * h
-            vals.append(objective(*a, Y, lengths, lam)[0])
+            vals.append(objective(*a, Y, lengths, lam, cyclic=cyclic)[0])
         out[i] = (vals[0] - vals[1]) / (2 * h)
     return out
 
 
-@pytest.mark.parametrize("balanced", [False, True])
+@pytest.mark.parametrize("balanced,cyclic", [(False, False), (True, False), (True, True)])
 @pytest.mark.parametrize("group,idx", [("X", 0), ("log_beta", 1), ("log_alpha", 2), ("log_w", 3)])
-def test_gradients_match_central_differences(balanced, group, idx):
-    X, lb, la, lw, Y, lengths = _problem()
+def test_gradients_match_central_differences(balanced, cyclic, group, idx):
+    X, lb, la, lw, Y, lengths = _problem()  # two sequences
     lam = Y.shape[1] / X.shape[1] if balanced else 1.0
-    L, *grads = objective(X, lb, la, lw, Y, lengths, lam)
-    num = _numeric([X, lb, la, lw], idx, Y, lengths, lam)
+    L, *grads = objective(X, lb, la, lw, Y, lengths, lam, cyclic=cyclic)
+    num = _numeric([X, lb, la, lw], idx, Y, lengths, lam, cyclic=cyclic)
     rel = np.linalg.norm(grads[idx] - num) / np.linalg.norm(num)
     assert rel < 1e-5, f"{group}: relative gradient error {rel:.2e}"
 
@@ -47,6 +47,9 @@ def test_dynamics_never_link_sequences():
     pairs = set(zip(ins.tolist(), outs.tolist()))
     assert pairs == {(0, 1), (1, 2), (2, 3), (4, 5), (5, 6), (8, 9)}
     assert firsts.tolist() == [0, 4, 7, 8]
+    # cyclic: each sequence of >= 3 frames also closes on itself, still never into the next one
+    ins, outs, _ = dynamics_indices([4, 3, 1, 2], cyclic=True)
+    assert set(zip(ins.tolist(), outs.tolist())) == pairs | {(3, 0), (6, 4)}
     # the objective of two sequences differs from the same frames as one sequence (the link 8->9 is gone)
     X, lb, la, lw, Y, _ = _problem()
     assert objective(X, lb, la, lw, Y, [9, 7], 1.0)[0] != objective(X, lb, la, lw, Y, [16], 1.0)[0]

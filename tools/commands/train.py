@@ -78,10 +78,18 @@ def run(args) -> int:
     from estimator.gidrm import GIDRM
 
     m = resolve_motion(args.motion, args.scene, args.fps, args.frames, args.subject, args.seed, args.window)
+    if args.cycles:
+        from estimator.gidrm import cycle_window, gait_period
+
+        P = gait_period(m.poses)
+        start, stop = cycle_window(m.poses, cycles=args.cycles, search=(0, min(P, len(m) - 1)), period=P)
+        m = m.window(start, stop)
+        if not args.quiet:
+            print(f"--cycles {args.cycles}: gait period {P} frames, training window [{start}, {stop}) of the selection")
     if len(m) < 10:
         raise ValueError(f"--window: need at least 10 training frames, got {len(m)}")
     model = GIDRM(max_iter=args.max_iter, balanced=not args.unbalanced, rel_epsilon=args.rel_epsilon,
-                  width_scale=args.width_scale, seed=args.seed, verbose=not args.quiet)
+                  width_scale=args.width_scale, cyclic=args.cyclic, seed=args.seed, verbose=not args.quiet)
     t0 = time.perf_counter()
     model.fit(m)
     dt = time.perf_counter() - t0
@@ -104,6 +112,8 @@ def register(sub) -> None:
     src.add_argument("--scene", metavar="NAME", help="synthetic scene name (e.g. walk-loop, jog-loop)")
     p.add_argument("--window", metavar="START:STOP", help="training frames [START, STOP) after resampling; "
                    "choose a whole number of gait cycles for a closed ring")
+    p.add_argument("--cycles", type=int, help="train on this many whole gait cycles inside the selection: the "
+                   "window (starting within the first period) whose pose comes back closest to where it began")
     p.add_argument("--fps", type=float, help="resample the motion to this frame rate first")
     p.add_argument("--frames", type=int, help="frames to generate for --scene (default: the scene's own)")
     p.add_argument("--subject", default="S1", help="subject for --scene or DeepMimic imports (default S1)")
@@ -111,8 +121,11 @@ def register(sub) -> None:
     p.add_argument("--max-iter", type=int, default=300, help="L-BFGS-B iterations per GPDM (default 300)")
     p.add_argument("--rel-epsilon", type=float, default=1e-3,
                    help="back-mapping stop: training MSE below this times the latent variance (default 1e-3)")
-    p.add_argument("--width-scale", type=float, default=0.5,
-                   help="RBF width as a multiple of the median pairwise feature distance (default 0.5)")
+    p.add_argument("--width-scale", type=float, default=1.0,
+                   help="RBF width as a multiple of the median pairwise feature distance (default 1.0)")
+    p.add_argument("--cyclic", choices=("none", "pose", "root", "both"), default="pose",
+                   help="sub-vectors whose training window is one closed cycle (default pose; 'both' for a closed "
+                        "path such as the walk-loop scene, whose root also comes back)")
     p.add_argument("--unbalanced", action="store_true", help="plain GPDM (dynamics term not weighted by D/q)")
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--out", required=True, metavar="MODEL", help="output model .npz")
