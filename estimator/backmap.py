@@ -53,7 +53,8 @@ class OLSBackMap:
         Y = np.asarray(Y, dtype=np.float64)
         X = np.asarray(X, dtype=np.float64)
         if Y.ndim != 2 or X.ndim != 2 or len(Y) != len(X) or len(Y) < 1:
-            raise ValueError(f"OLSBackMap.fit: expected Y (N, D) and X (N, q) with the same N, got {Y.shape}, {X.shape}")
+            raise ValueError(f"OLSBackMap.fit: expected Y (N, D) and X (N, q) with the same N, "
+                             f"got {Y.shape}, {X.shape}")
         if not (np.all(np.isfinite(Y)) and np.all(np.isfinite(X))):
             raise ValueError("OLSBackMap.fit: Y and X must be finite")
         N, q = X.shape

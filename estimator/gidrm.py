@@ -16,6 +16,16 @@ common scale so the GPDM sees O(1) numbers; per-dimension scales are still learn
 - pose: the 34 joint angles in radians, unscaled per DOF (a common unit; standardising each DOF would
   blow small, noisy DOFs up to the weight of the hips and knees).
 
+Training window: whole gait cycles (:func:`cycle_window` finds the window whose pose comes back
+closest to where it began). The pose GPDM treats its window as one closed cycle (``cyclic="pose"``:
+the dynamics also step from the last frame to the first) because a real take never repeats exactly
+and a plain GPDM leaves the ring open by that cycle-to-cycle difference; the manifold search wraps
+ring indices anyway. Measured on 10 one-cycle windows of DeepMimic long_walk1 at 30 Hz: ring closed
+(start-end gap < 2 median steps) in 9/10 with the cyclic pose GPDM, 0/10 without; one cycle at
+30 Hz closes better than two cycles (4/10) or one cycle at 60 Hz (6/10). Raw yaw instead of
+(cos, sin) tears the root ring (largest step 53x the median on the walk-loop scene, yaw error up to
+3 rad) where (cos, sin) gives 1.3x and 0.03 rad.
+
 Saved as one npz (``save``/``load``): a JSON header (format, layout version, settings) plus arrays,
 no pickle.
 """
@@ -267,9 +277,10 @@ class GIDRM:
                 arrays = {k: z[k] for k in z.files if k != "header"}
         except (KeyError, ValueError, OSError, json.JSONDecodeError) as e:
             raise ValueError(f"{path}: not a GIDRM model npz (needs a JSON 'header' array): {e}") from None
-        if not isinstance(header, dict) or header.get("format") != FORMAT:
-            raise ValueError(f"{path}: header field 'format' is {header.get('format') if isinstance(header, dict) else None!r}, "
-                             f"expected {FORMAT!r} (train one with `gidrmbo train`)")
+        fmt = header.get("format") if isinstance(header, dict) else None
+        if fmt != FORMAT:
+            raise ValueError(f"{path}: header field 'format' is {fmt!r}, expected {FORMAT!r} "
+                             f"(train one with `gidrmbo train`)")
         if header.get("layout_version") != layout.LAYOUT_VERSION:
             raise ValueError(f"{path}: header field 'layout_version' is {header.get('layout_version')!r}, this code "
                              f"uses layout {layout.LAYOUT_VERSION!r}; retrain the model")

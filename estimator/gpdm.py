@@ -125,10 +125,15 @@ class GPDM:
 
     Parameters: ``q`` latent dimension; ``balanced`` weights the dynamics term by D/q (default; without
     it the dynamics barely shape X when D >> q); ``kappa`` the width of the prior on W; ``max_iter``
-    L-BFGS-B iterations; ``seed`` breaks PCA ties (tiny random rotation-free jitter of the start);
+    L-BFGS-B iterations (300: 1000 changed no ring measure on real walks, at 3x the time); ``seed``
+    seeds a 1e-4 jitter of the PCA start;
     ``verbose`` shows a tqdm bar; ``cyclic`` treats each training sequence as one closed cycle (the
     dynamics also step from its last frame to its first; use it for windows of whole gait cycles: it
-    closes the latent ring, which a plain GPDM leaves open by the cycle-to-cycle variation).
+    closes the latent ring, which a plain GPDM leaves open by the cycle-to-cycle variation);
+    ``noise_floor`` bounds both noise variances 1/beta2, 1/alpha4 from below (scaled-data units; the
+    default 1e-8 is effectively free: floors of 1e-3 and 1e-2 closed fewer real-walk rings, 7/10 and 1/10
+    against 9/10). The start: X by PCA of the data at one common scale (the caller's feature scaling is
+    kept), beta = (1, 100), alpha = (1, 1, 1, 1000), w = 1 / RMS of the data.
 
     Learned attributes: ``X_`` (N, q), ``beta_`` (2,), ``alpha_`` (4,), ``w_`` (D,), ``mean_`` (D,),
     ``Y_`` (N, D) centred training data, ``lengths_`` per-sequence frame counts, ``n_iter_``,
