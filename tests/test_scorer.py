@@ -98,6 +98,22 @@ def test_cpu_matches_gl_within_0p2_percent_per_view(gl_scorer, cpu_scorer, obser
     np.testing.assert_array_equal(cg[..., 0] + cg[..., 2], cc[..., 0] + cc[..., 2])  # R + H = |observed|
 
 
+def test_cpu_contour_path_equals_triangle_path(body, cams, observed, hyps):
+    """The winding-number (contour edge) rasteriser gives exactly the triangles' silhouettes."""
+    tri = CpuBackend(body, cams, method="triangles")
+    con = CpuBackend(body, cams)
+    assert con.method == "contour" and tri.method == "triangles"
+    for be in (tri, con):
+        be.set_observed(observed)
+    S = skinning_matrices(hyps, body.skeleton)
+    np.testing.assert_array_equal(con.render(S), tri.render(S))
+    np.testing.assert_array_equal(con.counts(S), tri.counts(S))
+    # an open mesh (a face removed) cannot use contours: it falls back to triangles
+    open_mesh = SimpleNamespace(**{**{k: getattr(body, k) for k in ("vertices", "bone_index", "bone_weight",
+                                                                    "skeleton")}, "faces": body.faces[1:]})
+    assert CpuBackend(open_mesh, cams).method == "triangles"
+
+
 def test_fill_rule_draws_shared_edges_once():
     """A rectangle tiled by triangles whose vertices sit on pixel centres: every edge passes through
     sample points, yet each pixel is covered by exactly one triangle (top-left rule) in both backends."""

@@ -175,12 +175,11 @@ def _skin(S_h, rest, bidx, bw, verts):
 
 
 @nb.njit(cache=True)
-def _draw_view(verts, Pk, faces, near, far, W, Hh, cov, bb, fx, fy, hw):
-    """Project posed vertices with Pk = K [R|t] and draw every front face into cov (H*W uint8, zero
-    on entry); bb = [u0, u1, v0, v1] grows to the union box of the drawn pixels."""
-    V = verts.shape[0]
+def _project(verts, Pk, near, far, fx, fy, hw):
+    """Project posed vertices with Pk = K [R|t]: homogeneous rows hw, fixed-point window coordinates
+    fx, fy. Returns True when some vertex lies outside near <= z <= far (clipping needed)."""
     anyclip = False
-    for v in range(V):
+    for v in range(verts.shape[0]):
         x = verts[v, 0]
         y = verts[v, 1]
         z = verts[v, 2]
@@ -198,6 +197,13 @@ def _draw_view(verts, Pk, faces, near, far, W, Hh, cov, bb, fx, fy, hw):
             inv = 1.0 / hz
             fx[v] = _fix_inv(hx, inv)
             fy[v] = _fix_inv(hy, inv)
+    return anyclip
+
+
+@nb.njit(cache=True)
+def _triangles(faces, near, far, W, Hh, cov, bb, fx, fy, hw, anyclip):
+    """Draw every front face into cov (H*W uint8, zero on entry); bb = [u0, u1, v0, v1] grows to
+    the union box of the drawn pixels. Faces crossing a clip plane are clipped when anyclip."""
     for f in range(faces.shape[0]):
         a = faces[f, 0]
         b = faces[f, 1]
@@ -218,6 +224,104 @@ def _draw_view(verts, Pk, faces, near, far, W, Hh, cov, bb, fx, fy, hw):
         if (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0) >= 0:
             continue  # back face (or degenerate): culled before the call
         _raster(x0, y0, x1, y1, x2, y2, W, Hh, cov, bb)
+
+
+@nb.njit(cache=True)
+def _contour(faces, edges, W, Hh, fx, fy, front, diff, obs_k, cov, write_cov, acc):
+    """Silhouette of a closed mesh from its contour edges only (no clipping needed in this view).
+
+    The number of front faces covering a pixel centre is the winding number of the contour (edges
+    between a front and a back face): each contour edge adds +1 / -1 to the first pixel of every
+    sample row it crosses on its inner side (the same integer edge test and fill rule as
+    ``_raster``, so edges shared by two front faces cancel exactly), and a prefix sum along the row
+    gives the count. Counts B, H into acc (and writes cov when write_cov). diff (H*W int32) is zero
+    on entry and on exit.
+    """
+    half = SUB // 2
+    for f in range(faces.shape[0]):
+        a = faces[f, 0]
+        b = faces[f, 1]
+        c = faces[f, 2]
+        front[f] = (fx[b] - fx[a]) * (fy[c] - fy[a]) - (fx[c] - fx[a]) * (fy[b] - fy[a]) < 0
+    j_lo = Hh
+    j_hi = -1
+    i_lo = W
+    i_hi = -1
+    for e in range(edges.shape[0]):
+        f0 = front[edges[e, 2]]
+        if f0 == front[edges[e, 3]]:
+            continue
+        # the edge as the rasteriser sees it: positive orientation of the front face
+        if f0:
+            vs = edges[e, 1]
+            ve = edges[e, 0]
+        else:
+            vs = edges[e, 0]
+            ve = edges[e, 1]
+        xs = fx[vs]
+        ys = fy[vs]
+        xe = fx[ve]
+        ye = fy[ve]
+        ea = ys - ye
+        if ea == 0:
+            continue  # horizontal: no sample row crosses it
+        eb = xe - xs
+        lo = min(ys, ye)
+        hi = max(ys, ye)
+        j0 = -((half - lo) >> SHIFT)  # first sample row with py >= lo
+        j1 = -((half - hi) >> SHIFT) - 1  # last sample row with py < hi
+        if j0 < 0:
+            j0 = 0
+        if j1 > Hh - 1:
+            j1 = Hh - 1
+        if j0 > j1:
+            continue
+        if j0 < j_lo:
+            j_lo = j0
+        if j1 > j_hi:
+            j_hi = j1
+        for j in range(j0, j1 + 1):
+            py = SUB * j + half
+            if ea > 0:  # inner side to the right: +1 from the first inside pixel
+                t = -eb * (py - ys)  # bias 0
+                pmin = xs - ((-t) // ea)  # xs + ceil(t / ea)
+                i = -((half - pmin) >> SHIFT)
+                step = 1
+            else:  # inner side to the left: -1 from the first pixel outside
+                t = -eb * (py - ys) + 1  # bias -1
+                pmax = xs + ((-t) // (-ea))  # xs + floor(-t / -ea)
+                i = ((pmax - half) >> SHIFT) + 1
+                step = -1
+            if i < 0:
+                i = 0
+            if i >= W:
+                continue
+            diff[j * W + i] += step
+            if i < i_lo:
+                i_lo = i
+            if i > i_hi:
+                i_hi = i
+    nb_ = 0
+    nh = 0
+    for j in range(j_lo, j_hi + 1):
+        row = j * W
+        run = 0
+        for i in range(i_lo, i_hi + 1):
+            run += diff[row + i]
+            diff[row + i] = 0
+            inside = np.uint8(run > 0)
+            nb_ += inside
+            nh += inside & obs_k[row + i]
+            if write_cov:
+                cov[row + i] = inside
+        if run > 0:  # the silhouette runs off the right border
+            for i in range(i_hi + 1, W):
+                nb_ += 1
+                nh += obs_k[row + i]
+                if write_cov:
+                    cov[row + i] = 1
+    acc[0] = nb_ - nh
+    acc[1] = nh
 
 
 @nb.njit(cache=True)
@@ -245,46 +349,68 @@ def _reset_box(bb, W, Hh):
 
 
 @nb.njit(cache=True)
-def _render_kernel(S, rest, bidx, bw, faces, P, W, Hh, near, far, out):
+def _view(verts, Pk, faces, edges, near, far, W, Hh, obs_k, fx, fy, hw, front, diff, cov, bb, write_cov, acc):
+    """B, H of one view into acc; the contour path unless the mesh is not closed (edges empty) or
+    a vertex needs clipping, then the triangle path. cov is (H*W) zero on entry; with write_cov it
+    holds the silhouette on exit, otherwise it is zero again."""
+    anyclip = _project(verts, Pk, near, far, fx, fy, hw)
+    if edges.shape[0] > 0 and not anyclip:
+        _contour(faces, edges, W, Hh, fx, fy, front, diff, obs_k, cov, write_cov, acc)
+        return
+    _reset_box(bb, W, Hh)
+    _triangles(faces, near, far, W, Hh, cov, bb, fx, fy, hw, anyclip)
+    if write_cov:  # cov keeps the silhouette; counts are not needed
+        acc[0] = 0
+        acc[1] = 0
+        return
+    _count_clear(cov, obs_k, bb, W, acc)
+
+
+@nb.njit(cache=True)
+def _render_kernel(S, rest, bidx, bw, faces, edges, P, W, Hh, near, far, out):
     """Silhouettes (n, Nv, H*W) uint8 drawn with exactly the counting rasteriser."""
     V = rest.shape[0]
     verts = np.empty((V, 3))
     fx = np.empty(V, np.int64)
     fy = np.empty(V, np.int64)
     hw = np.empty((V, 3))
+    front = np.empty(faces.shape[0], np.bool_)
+    diff = np.zeros(W * Hh, np.int32)
+    ones = np.ones(W * Hh, np.uint8)
     bb = np.empty(4, np.int64)
+    acc = np.zeros(2, np.int64)
     for h in range(S.shape[0]):
         _skin(S[h], rest, bidx, bw, verts)
         for k in range(P.shape[0]):
-            _reset_box(bb, W, Hh)
-            _draw_view(verts, P[k], faces, near, far, W, Hh, out[h, k], bb, fx, fy, hw)
+            _view(verts, P[k], faces, edges, near, far, W, Hh, ones, fx, fy, hw, front, diff, out[h, k], bb,
+                  True, acc)
 
 
 @nb.njit(cache=True)
-def _count_range(start, stop, S, rest, bidx, bw, faces, P, obs, obs_area, W, Hh, near, far, out):
+def _count_range(start, stop, S, rest, bidx, bw, faces, edges, P, obs, obs_area, W, Hh, near, far, out):
     """Counts for hypotheses start..stop-1 with scratch buffers of their own (one thread)."""
     V = rest.shape[0]
     verts = np.empty((V, 3))
     fx = np.empty(V, np.int64)
     fy = np.empty(V, np.int64)
     hw = np.empty((V, 3))
+    front = np.empty(faces.shape[0], np.bool_)
+    diff = np.zeros(W * Hh, np.int32)
     cov = np.zeros(W * Hh, np.uint8)
     bb = np.empty(4, np.int64)
     acc = np.zeros(2, np.int64)
     for h in range(start, stop):
         _skin(S[h], rest, bidx, bw, verts)
         for k in range(P.shape[0]):
-            _reset_box(bb, W, Hh)
-            _draw_view(verts, P[k], faces, near, far, W, Hh, cov, bb, fx, fy, hw)
-            _count_clear(cov, obs[k], bb, W, acc)
+            _view(verts, P[k], faces, edges, near, far, W, Hh, obs[k], fx, fy, hw, front, diff, cov, bb, False, acc)
             out[h, k, 0] = obs_area[k] - acc[1]
             out[h, k, 1] = acc[0]
             out[h, k, 2] = acc[1]
 
 
 @nb.njit(parallel=True, cache=True)
-def _counts_kernel(S, rest, bidx, bw, faces, P, obs, obs_area, W, Hh, near, far, out, nblocks):
-    """S (n,J,3,4), rest (V,3), bidx (V,4), bw (V,4), faces (F,3), P (Nv,3,4) = K [R|t],
+def _counts_kernel(S, rest, bidx, bw, faces, edges, P, obs, obs_area, W, Hh, near, far, out, nblocks):
+    """S (n,J,3,4), rest (V,3), bidx (V,4), bw (V,4), faces (F,3), edges (E,4), P (Nv,3,4) = K [R|t],
     obs (Nv, H*W) uint8, obs_area (Nv,) -> out (n, Nv, 3) R, B, H; blocks of hypotheses in parallel."""
     n = S.shape[0]
     per = (n + nblocks - 1) // nblocks
@@ -292,7 +418,31 @@ def _counts_kernel(S, rest, bidx, bw, faces, P, obs, obs_area, W, Hh, near, far,
         start = blk * per
         stop = min(n, start + per)
         if start < stop:
-            _count_range(start, stop, S, rest, bidx, bw, faces, P, obs, obs_area, W, Hh, near, far, out)
+            _count_range(start, stop, S, rest, bidx, bw, faces, edges, P, obs, obs_area, W, Hh, near, far, out)
+
+
+def closed_mesh_edges(faces: np.ndarray) -> np.ndarray:
+    """(E, 4) int64 rows (a, b, f0, f1): face f0 has the directed edge a->b, face f1 has b->a.
+
+    Empty (0, 4) when the mesh is not closed and 2-manifold (an edge with other than exactly two
+    faces, or two faces using it in the same direction); the contour path is then not used.
+    """
+    F = np.asarray(faces, np.int64)
+    nf = len(F)
+    d = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    fid = np.tile(np.arange(nf), 3)
+    key = np.sort(d, axis=1)
+    order = np.lexsort((key[:, 1], key[:, 0]))
+    key, d, fid = key[order], d[order], fid[order]
+    if len(d) % 2 or len(d) == 0:
+        return np.zeros((0, 4), np.int64)
+    k0, k1 = key[0::2], key[1::2]
+    if not np.array_equal(k0, k1) or (len(k0) > 1 and np.any(np.all(k0[1:] == k0[:-1], axis=1))):
+        return np.zeros((0, 4), np.int64)
+    d0, d1 = d[0::2], d[1::2]
+    if not np.array_equal(d0, d1[:, ::-1]):
+        return np.zeros((0, 4), np.int64)
+    return np.ascontiguousarray(np.column_stack([d0, fid[0::2], fid[1::2]]), np.int64)
 
 
 class CpuBackend:
@@ -300,11 +450,16 @@ class CpuBackend:
 
     name = "cpu"
 
-    def __init__(self, body, cameras, near: float = 100.0, far: float = 20000.0, threads: int | None = None):
+    def __init__(self, body, cameras, near: float = 100.0, far: float = 20000.0, threads: int | None = None,
+                 method: str = "contour"):
         self.width, self.height = cameras[0].width, cameras[0].height
         self.near, self.far = float(near), float(far)
         self.rest = np.ascontiguousarray(body.vertices, np.float64)
         self.faces = np.ascontiguousarray(body.faces, np.int64)
+        if method not in ("contour", "triangles"):
+            raise ValueError(f"method: expected 'contour' or 'triangles', got {method!r}")
+        self.edges = closed_mesh_edges(self.faces) if method == "contour" else np.zeros((0, 4), np.int64)
+        self.method = "contour" if len(self.edges) else "triangles"
         self.bidx = np.ascontiguousarray(body.bone_index, np.int64)
         self.bw = np.ascontiguousarray(body.bone_weight, np.float64)
         self.P = np.ascontiguousarray(np.stack([c.K @ np.hstack([c.R, c.t[:, None]]) for c in cameras]))
@@ -326,7 +481,7 @@ class CpuBackend:
         out = np.zeros((n, self.nv, 3), np.int64)
         if n == 0:
             return out
-        args = (S, self.rest, self.bidx, self.bw, self.faces, self.P, self.obs, self.obs_area,
+        args = (S, self.rest, self.bidx, self.bw, self.faces, self.edges, self.P, self.obs, self.obs_area,
                 self.width, self.height, self.near, self.far, out)
         threads = self.threads or nb.get_num_threads()
         if threads == 1 or n < self.parallel_from:
@@ -340,7 +495,7 @@ class CpuBackend:
         S = np.ascontiguousarray(S, np.float64)
         out = np.zeros((S.shape[0], self.nv, self.width * self.height), np.uint8)
         if S.shape[0]:
-            _render_kernel(S, self.rest, self.bidx, self.bw, self.faces, self.P, self.width, self.height,
+            _render_kernel(S, self.rest, self.bidx, self.bw, self.faces, self.edges, self.P, self.width, self.height,
                            self.near, self.far, out)
         return out.reshape(S.shape[0], self.nv, self.height, self.width).astype(bool)
 
