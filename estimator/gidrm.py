@@ -17,12 +17,13 @@ common scale so the GPDM sees O(1) numbers; per-dimension scales are still learn
   blow small, noisy DOFs up to the weight of the hips and knees).
 
 Training window: whole gait cycles (:func:`cycle_window` finds the window whose pose comes back
-closest to where it began). The pose GPDM treats its window as one closed cycle (``cyclic="pose"``:
-the dynamics also step from the last frame to the first) because a real take never repeats exactly
-and a plain GPDM leaves the ring open by that cycle-to-cycle difference; the manifold search wraps
-ring indices anyway. Measured on 10 one-cycle windows of DeepMimic long_walk1 at 30 Hz: ring closed
-(start-end gap < 2 median steps) in 9/10 with the cyclic pose GPDM, 0/10 without; one cycle at
-30 Hz closes better than two cycles (4/10) or one cycle at 60 Hz (6/10). Raw yaw instead of
+closest to where it began). A sub-vector whose window comes back to its start is trained as one
+closed cycle (``cyclic="auto"``: the dynamics also step from the last frame to the first) because a
+real take never repeats exactly and a plain GPDM leaves the ring open by that cycle-to-cycle
+difference; the manifold search wraps ring indices anyway. Measured on 10 one-cycle windows of
+DeepMimic long_walk1 at 30 Hz: ring closed (start-end gap < 2 median steps) in 9/10 with the cyclic
+pose GPDM, 0/10 without; one cycle at 30 Hz closes better than two cycles (4/10) or one cycle at
+60 Hz (6/10). Raw yaw instead of
 (cos, sin) tears the root ring (largest step 53x the median on the walk-loop scene, yaw error up to
 3 rad) where (cos, sin) gives 1.3x and 0.03 rad.
 
@@ -44,7 +45,17 @@ from scenes import layout
 FORMAT = "gidrmbo-gidrm"
 FORMAT_VERSION = 1
 SUBVECTORS = ("root", "pose")
-CYCLIC = ("none", "pose", "root", "both")
+CYCLIC = ("auto", "none", "pose", "root", "both")
+
+
+def closure_gap(F: np.ndarray) -> float:
+    """Gap from the last frame of a sequence (n, d) back to its first, in median frame steps. A window
+    of whole cycles ``[start, stop)`` (frame ``stop`` repeats ``start``) has a gap of about 1."""
+    F = np.asarray(F, dtype=np.float64)
+    steps = np.linalg.norm(np.diff(F, axis=0), axis=1)
+    med = float(np.median(steps)) if len(steps) else 0.0
+    gap = float(np.linalg.norm(F[-1] - F[0]))
+    return gap / med if med > 0 else (0.0 if gap == 0 else np.inf)
 
 
 def root_features(Yr: np.ndarray, lever_mm: float) -> np.ndarray:
@@ -184,10 +195,13 @@ class GIDRM:
     Parameters: ``q`` latent dimension (3, paper); ``balanced`` GPDM; ``kappa``; ``max_iter`` of each
     GPDM fit; ``epsilon`` / ``rel_epsilon`` / ``width`` / ``width_scale`` of the back-mappings (see
     :class:`OLSBackMap`; the same relative settings for both sub-vectors); ``lever_mm`` weight of the
-    root angles; ``cyclic`` which sub-vectors' training sequences are closed cycles ("pose", default:
-    a window of whole gait cycles closes the pose ring; the root position of a real take does not
-    return, so its ring stays open; "both" for a closed path such as the walk-loop scene; "none");
-    ``seed``; ``verbose`` shows tqdm bars.
+    root angles; ``cyclic`` which sub-vectors' training sequences are closed cycles: "auto" (default)
+    closes a sub-vector's GPDM when every training sequence comes back to its first frame within
+    ``closure_steps`` median frame steps (:func:`closure_gap`; a whole-cycle window of a real walk at
+    30 Hz measures 1.0-2.7 for the pose, its absolute root position 20-90; one lap of the walk-loop scene
+    about 1 for both), or "none" / "pose" / "root" / "both" to force it. Closing a window that is not whole
+    cycles ties different poses together and breaks the back-mapping, hence the check.
+    ``noise_floor`` see :class:`GPDM`; ``seed``; ``verbose`` shows tqdm bars.
 
     Learned: ``root_`` and ``pose_`` (:class:`SubVectorModel`), ``training_`` (one dict per training
     motion: source, fps, subject, frames).
@@ -195,31 +209,35 @@ class GIDRM:
 
     def __init__(self, q: int = 3, balanced: bool = True, kappa: float = 1e3, max_iter: int = 300,
                  epsilon: float | None = None, rel_epsilon: float = 1e-3, width: float | None = None,
-                 width_scale: float = 1.0, lever_mm: float = 1000.0, cyclic: str = "pose", noise_floor: float = 1e-8,
-                 seed: int = 0,
-                 verbose: bool = False):
+                 width_scale: float = 1.0, lever_mm: float = 1000.0, cyclic: str = "auto", closure_steps: float = 3.0,
+                 noise_floor: float = 1e-8, seed: int = 0, verbose: bool = False):
         if cyclic not in CYCLIC:
             raise ValueError(f"GIDRM: cyclic must be one of {', '.join(CYCLIC)}, got {cyclic!r}")
-        self.cyclic, self.noise_floor = cyclic, noise_floor
+        self.cyclic, self.closure_steps, self.noise_floor = cyclic, closure_steps, noise_floor
         self.q, self.balanced, self.kappa, self.max_iter = q, balanced, kappa, max_iter
         self.epsilon, self.rel_epsilon, self.width, self.width_scale = epsilon, rel_epsilon, width, width_scale
         self.lever_mm, self.seed, self.verbose = lever_mm, seed, verbose
 
     def get_params(self) -> dict:
         return {k: getattr(self, k) for k in ("q", "balanced", "kappa", "max_iter", "epsilon", "rel_epsilon",
-                                                "width", "width_scale", "lever_mm", "cyclic", "noise_floor", "seed",
-                                                "verbose")}
+                                                "width", "width_scale", "lever_mm", "cyclic", "closure_steps",
+                                                "noise_floor", "seed", "verbose")}
 
     def fit(self, motions) -> "GIDRM":
         """Fit both sub-vector models to one or more motions (Motion or (n, 40) arrays, time order)."""
         seqs, self.training_ = _as_pose_sequences(motions)
         for name in SUBVECTORS:
             sub = SubVectorModel(name, self.lever_mm)
+            parts = [s[:, sub.slice] for s in seqs]
+            if self.cyclic == "auto":
+                cyclic = all(len(p) >= 3 and closure_gap(sub.raw_features(p)) < self.closure_steps for p in parts)
+            else:
+                cyclic = self.cyclic in (name, "both")
             gp = GPDM(q=self.q, balanced=self.balanced, kappa=self.kappa, max_iter=self.max_iter, seed=self.seed,
-                      verbose=self.verbose, cyclic=self.cyclic in (name, "both"), noise_floor=self.noise_floor)
+                      verbose=self.verbose, cyclic=cyclic, noise_floor=self.noise_floor)
             bm = OLSBackMap(epsilon=self.epsilon, width=self.width, rel_epsilon=self.rel_epsilon,
                             width_scale=self.width_scale)
-            sub.fit([s[:, sub.slice] for s in seqs], gp, bm)
+            sub.fit(parts, gp, bm)
             setattr(self, f"{name}_", sub)
         return self
 

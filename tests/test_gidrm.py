@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from estimator.gidrm import GIDRM, cycle_window, gait_period, root_features, root_from_features
+from estimator.gidrm import GIDRM, closure_gap, cycle_window, gait_period, root_features, root_from_features
 from scenes import layout
 from scenes.motion import Motion
 from scenes.skeleton import Skeleton, markers
@@ -117,6 +117,19 @@ def test_save_load_roundtrip_and_bad_files(synth_model, tmp_path):
     np.savez(old, **arrays)
     with pytest.raises(ValueError, match="layout_version"):
         GIDRM.load(old)
+
+
+def test_auto_cyclic_closes_only_sub_vectors_that_come_back():
+    Y = synth_walk(100)  # gait period 20 frames, one lap of the circle = 80 frames
+    lap = GIDRM(max_iter=5).fit(Y[:80])
+    assert lap.root_.gpdm_.cyclic and lap.pose_.gpdm_.cyclic
+    cycles = GIDRM(max_iter=5).fit(Y[:60])  # whole gait cycles, but 3/4 of a lap
+    assert cycles.pose_.gpdm_.cyclic and not cycles.root_.gpdm_.cyclic
+    ragged = GIDRM(max_iter=5).fit(Y[:70])
+    assert not ragged.pose_.gpdm_.cyclic and not ragged.root_.gpdm_.cyclic
+    forced = GIDRM(max_iter=5, cyclic="none").fit(Y[:80])
+    assert not forced.pose_.gpdm_.cyclic
+    assert closure_gap(np.arange(10.0)[:, None]) == 9.0
 
 
 def test_gait_period_and_cycle_window():

@@ -97,7 +97,8 @@ def run(args) -> int:
     if not args.quiet:
         for sub in (model.root_, model.pose_):
             bm = sub.backmap_
-            print(f"{sub.name}: N={len(sub.X_)} D={sub.gpdm_.Y_.shape[1]} iterations={sub.gpdm_.n_iter_} "
+            print(f"{sub.name}: cyclic={sub.gpdm_.cyclic} N={len(sub.X_)} D={sub.gpdm_.Y_.shape[1]} "
+                  f"iterations={sub.gpdm_.n_iter_} "
                   f"back-map N_k={bm.n_centres_} mse={bm.mse_:.3g} (epsilon {bm.epsilon_:.3g})")
         print(f"fitted {len(m)} frames of {m.source} at {m.fps:g} fps in {dt:.1f} s -> {args.out}")
     return 0
@@ -123,9 +124,9 @@ def register(sub) -> None:
                    help="back-mapping stop: training MSE below this times the latent variance (default 1e-3)")
     p.add_argument("--width-scale", type=float, default=1.0,
                    help="RBF width as a multiple of the median pairwise feature distance (default 1.0)")
-    p.add_argument("--cyclic", choices=("none", "pose", "root", "both"), default="pose",
-                   help="sub-vectors whose training window is one closed cycle (default pose; 'both' for a closed "
-                        "path such as the walk-loop scene, whose root also comes back)")
+    p.add_argument("--cyclic", choices=("auto", "none", "pose", "root", "both"), default="auto",
+                   help="sub-vectors trained as one closed cycle; auto (default): each sub-vector whose window "
+                        "comes back to its first frame within 3 median frame steps")
     p.add_argument("--unbalanced", action="store_true", help="plain GPDM (dynamics term not weighted by D/q)")
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--out", required=True, metavar="MODEL", help="output model .npz")
