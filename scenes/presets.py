@@ -84,5 +84,13 @@ register_scene("jog-loop", _loop("jog", 3000.0),
                "jogging (~3 m/s) with flight phases round the same ellipse, one lap by default (closed cycle)")
 
 
-# real-data trials: scenes.trials registers walk-1..3, jog-1..2 and the training windows here
-import scenes.trials  # noqa: E402,F401
+def _register_trials() -> None:
+    """The real-data trials of scenes.trials (walk-1..3, jog-1..2, training windows) as scenes."""
+    from scenes import trials
+
+    for name, t in trials.TRIALS.items():
+        register_scene(name, lambda frames=None, fps=60.0, subject="S1", seed=0, _n=name:
+                       trials.make_trial(_n, frames, fps, subject, seed), t.description)
+
+
+_register_trials()

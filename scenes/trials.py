@@ -142,16 +142,5 @@ def windows_disjoint() -> bool:
     return True
 
 
-def _register() -> None:
-    from scenes import presets
-
-    for n, t in TRIALS.items():
-        if n not in presets.SCENES:
-            presets.register_scene(n, lambda frames=None, fps=60.0, subject="S1", seed=0, _n=n:
-                                   make_trial(_n, frames, fps, subject, seed), t.description)
-
-
-_register()
-
 __all__ = ["Trial", "TRIALS", "TEST_TRIALS", "TRAINING_WINDOWS", "make_trial", "source_window", "clip_path",
            "windows_disjoint", "get_trial"]
