@@ -122,7 +122,7 @@ def bench_scorer(backends=MAIN_BACKENDS, subject: str = "S1", coarse: bool = Tru
             s.observe(observed[r])
             n = min(m, reference_n) if b == "reference" else m
             Yn = Y[:n]
-            s.counts(Yn[: min(n, 4)])  # warm-up (JIT, shader compile, worker start)
+            s.counts(Yn)  # warm-up: JIT or cache load, thread pool, shader compile, worker start
             if kind == "main":
                 counts[b] = s.counts(Yn)
                 if b == "reference":  # slow: three single passes over reference_n hypotheses
