@@ -5,9 +5,17 @@ hypothesis: linear-blend skinning of the rest mesh with the (17, 3, 4) bone matr
 each view, back-face culling, and rasterisation at pixel centres with the rule a GL rasteriser uses:
 window coordinates snapped to 1/256 px (8 sub-pixel bits), exact integer edge functions and a
 top-left fill convention, so shared edges are drawn once and the result matches ``gl`` to a handful
-of pixels. Covered pixels are OR-ed into a coverage buffer (branch-free), so every pixel counts once
-per (hypothesis, view) whatever the number of overlapping triangles (a silhouette needs no depth
-test); B and H are then counted, and the buffer cleared, over the union box of the drawn triangles.
+of pixels. Two exact paths give the same pixels:
+
+- contour (closed 2-manifold meshes, the default): only the contour edges (between a front and a
+  back face, ~220 of 1,740 edges for the coarse body) are walked; each adds +-1 where it crosses a
+  sample row and a prefix sum along the row gives the number of front faces over every pixel
+  centre (the winding number); silhouette = count > 0. Edges shared by two front faces cancel
+  exactly because both use the same integer edge test.
+- triangles (open meshes, views where some vertex needs clipping): every front face is rasterised
+  into a coverage buffer (branch-free OR), counted and cleared over the union box.
+
+Either way each pixel counts once per (hypothesis, view) with no depth test.
 
 Triangles that cross the near (100 mm) or far (20 m) plane are clipped in homogeneous coordinates
 like GL does; window coordinates are clamped to +-2**21 px so absurd poses cannot overflow int64.
