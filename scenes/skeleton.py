@@ -173,11 +173,13 @@ JOINT_DOFS = _joint_dofs()
 
 
 def axis_angle_matrices(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Rotation matrices (n, 3, 3) about a fixed unit axis (3,) by angles (n,), radians (Rodrigues)."""
+    """Rotation matrices (..., 3, 3) about unit axes (..., 3) (broadcast against the angles' shape)
+    by angles (...), radians (Rodrigues)."""
     c, s = np.cos(angle), np.sin(angle)
-    x, y, z = axis
+    axis = np.asarray(axis, dtype=np.float64)
+    x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
     C = 1.0 - c
-    R = np.empty(angle.shape + (3, 3))
+    R = np.empty(np.broadcast_shapes(np.shape(angle), axis.shape[:-1]) + (3, 3))
     R[..., 0, 0] = c + x * x * C
     R[..., 0, 1] = x * y * C - z * s
     R[..., 0, 2] = x * z * C + y * s
@@ -190,14 +192,38 @@ def axis_angle_matrices(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
     return R
 
 
-def local_rotations(Y: np.ndarray) -> np.ndarray:
-    """Each joint's rotation relative to its parent, (n, J, 3, 3)."""
-    n = Y.shape[0]
-    R = np.broadcast_to(np.eye(3), (n, J, 3, 3)).copy()
+def _slots() -> tuple[np.ndarray, np.ndarray]:
+    """Each joint's DOFs padded to 3 slots: DOF index (J, 3) (-1 = none) and axis (J, 3, 3)."""
+    idx = np.full((J, 3), -1)
+    axes = np.zeros((J, 3, 3))
+    axes[..., 2] = 1.0  # padding: a zero angle about any axis is the identity
     for j, dofs in enumerate(JOINT_DOFS):
-        for idx, axis in dofs:  # intrinsic composition in table order
-            R[:, j] = R[:, j] @ axis_angle_matrices(axis, Y[:, idx])
-    return R
+        for k, (i, a) in enumerate(dofs):
+            idx[j, k], axes[j, k] = i, a
+    return idx, axes
+
+
+_SLOT_DOF, _SLOT_AXIS = _slots()
+
+
+def _levels() -> list[np.ndarray]:
+    """Joints grouped by depth in the tree (root excluded), so FK runs one level at a time."""
+    depth = [0] * J
+    for j in range(1, J):
+        depth[j] = depth[PARENT[j]] + 1
+    return [np.array([j for j in range(J) if depth[j] == d]) for d in range(1, max(depth) + 1)]
+
+
+_LEVELS = _levels()
+_LEVEL_PARENTS = [np.array([PARENT[j] for j in lv]) for lv in _LEVELS]
+
+
+def local_rotations(Y: np.ndarray) -> np.ndarray:
+    """Each joint's rotation relative to its parent, (n, J, 3, 3): its DOFs composed intrinsically in
+    table order, R = R(d0) R(d1) R(d2)."""
+    Yp = np.concatenate([Y, np.zeros((Y.shape[0], 1))], axis=1)  # column -1 = the zero padding angle
+    A = axis_angle_matrices(_SLOT_AXIS, Yp[:, _SLOT_DOF])  # (n, J, 3, 3, 3)
+    return A[:, :, 0] @ A[:, :, 1] @ A[:, :, 2]
 
 
 def forward_kinematics(Y, skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray]:
@@ -209,10 +235,9 @@ def forward_kinematics(Y, skeleton: Skeleton) -> tuple[np.ndarray, np.ndarray]:
     pg = np.empty((n, J, 3))
     Rg[:, 0] = local[:, 0]
     pg[:, 0] = Y[:, layout.ROOT_POS]
-    for j in range(1, J):
-        p = PARENT[j]
-        pg[:, j] = pg[:, p] + Rg[:, p] @ skeleton.offsets[j]
-        Rg[:, j] = Rg[:, p] @ local[:, j]
+    for lv, par in zip(_LEVELS, _LEVEL_PARENTS):  # one tree level at a time
+        pg[:, lv] = pg[:, par] + np.einsum("njab,jb->nja", Rg[:, par], skeleton.offsets[lv])
+        Rg[:, lv] = Rg[:, par] @ local[:, lv]
     return Rg, pg
 
 
