@@ -24,5 +24,7 @@ fi
 PY=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q -e '.[test]'
+.venv/bin/python -m pip install -q -e '.[test,reference]'
+# the reference scorer backend (pyrender) needs a newer PyOpenGL than pyrender pins (EGL); pip warns, it works
+.venv/bin/python -m pip install -q -U 'PyOpenGL>=3.1.7,<3.2' 2>&1 | grep -v "dependency conflicts\|pyrender 0.1.45 requires" || true
 echo "gidrmbo is set up in .venv ($(.venv/bin/python -c 'import tools; print(tools.__version__)'))"
