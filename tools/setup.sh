@@ -26,5 +26,7 @@ PY=${PYTHON:-python3}
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -e '.[test,reference]'
 # the reference scorer backend (pyrender) needs a newer PyOpenGL than pyrender pins (EGL); pip warns, it works
-.venv/bin/python -m pip install -q -U 'PyOpenGL>=3.1.7,<3.2' 2>&1 | grep -v "dependency conflicts\|pyrender 0.1.45 requires" || true
+if ! log=$(.venv/bin/python -m pip install -q -U 'PyOpenGL>=3.1.7,<3.2' 2>&1); then
+  echo "$log" >&2; exit 1
+fi
 echo "gidrmbo is set up in .venv ($(.venv/bin/python -c 'import tools; print(tools.__version__)'))"
