@@ -46,7 +46,8 @@ from scipy.spatial.transform import Rotation
 
 from scenes import layout
 from scenes.motion import Motion
-from scenes.skeleton import JOINTS, PARENT, Skeleton, forward_kinematics, get_subject, site_positions
+from scenes.skeleton import (JOINTS, PARENT, Skeleton, axis_angle_matrices, forward_kinematics, get_subject,
+                             site_positions)
 
 # ------------------------------------------------------------------------------------------------
 # rotation helpers (vectorised, matrices (..., 3, 3), quaternions w x y z)
@@ -97,26 +98,6 @@ def slerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray) -> np.ndarray:
     return out / np.linalg.norm(out, axis=-1, keepdims=True)
 
 
-def _rodrigues(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Rotations (..., 3, 3) about unit axes (..., 3) by angles (...,), radians."""
-    axis = np.asarray(axis, dtype=np.float64)
-    angle = np.asarray(angle, dtype=np.float64)
-    x, y, z = np.moveaxis(axis, -1, 0)
-    c, s = np.cos(angle), np.sin(angle)
-    C = 1 - c
-    R = np.empty(np.broadcast(x, angle).shape + (3, 3))
-    R[..., 0, 0] = c + x * x * C
-    R[..., 0, 1] = x * y * C - z * s
-    R[..., 0, 2] = x * z * C + y * s
-    R[..., 1, 0] = y * x * C + z * s
-    R[..., 1, 1] = c + y * y * C
-    R[..., 1, 2] = y * z * C - x * s
-    R[..., 2, 0] = z * x * C - y * s
-    R[..., 2, 1] = z * y * C + x * s
-    R[..., 2, 2] = c + z * z * C
-    return R
-
-
 def _unit(v: np.ndarray) -> np.ndarray:
     n = np.linalg.norm(v, axis=-1, keepdims=True)
     return v / np.where(n > 1e-12, n, 1.0)
@@ -132,7 +113,7 @@ def shortest_arc(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     helper = np.where(np.abs(a[..., :1]) < 0.9, np.array([1.0, 0, 0]), np.array([0, 1.0, 0]))
     perp = np.cross(a, helper)
     axis = np.where((s < 1e-12)[..., None], _unit(perp), axis / np.where(s > 1e-12, s, 1.0)[..., None])
-    return _rodrigues(axis, np.arctan2(s, c))
+    return axis_angle_matrices(axis, np.arctan2(s, c))
 
 
 def _signed_angle(u: np.ndarray, v: np.ndarray, axis: np.ndarray) -> np.ndarray:
@@ -177,7 +158,7 @@ _HINGE_PARENT = {JOINTS[PARENT[_J[h]]]: h for h in _HINGES}  # hip -> knee, shou
 def _compose(values: np.ndarray, axes: list[str]) -> np.ndarray:
     R = np.broadcast_to(np.eye(3), values.shape[:1] + (3, 3)).copy()
     for k, ax in enumerate(axes):
-        R = R @ _rodrigues(_axis_vec(ax), values[:, k])
+        R = R @ axis_angle_matrices(_axis_vec(ax), values[:, k])
     return R
 
 
@@ -278,7 +259,7 @@ def loop_take(take: SourceTake, cycles: int) -> SourceTake:
     R0 = quat_to_matrix(take.local[:, 0])
     heading = np.arctan2(R0[:, 1, 0], R0[:, 0, 0])  # where the root's forward (x) axis points
     dyaw = heading[-1] - heading[0]
-    Rz = _rodrigues(np.array([0, 0, 1.0]), np.array(dyaw))
+    Rz = axis_angle_matrices(np.array([0, 0, 1.0]), np.array(dyaw))
     n = len(take.times) - 1  # frames per cycle (the last one starts the next cycle)
     period = take.times[-1] - take.times[0]
     quats, pos, times = [], [], []
@@ -382,7 +363,7 @@ def read_deepmimic(path) -> SourceTake:
         if w == 4:
             Lm[:, j] = quat_to_matrix(F[:, c:c + 4])
         else:
-            Lm[:, j] = _rodrigues(np.array([0, 0, 1.0]), F[:, c])
+            Lm[:, j] = axis_angle_matrices(np.array([0, 0, 1.0]), F[:, c])
     Lp = C @ Lm @ C.T  # change of basis of every local rotation
     times = np.concatenate([[0.0], np.cumsum(F[:-1, 0])])
     return SourceTake(path.name, names, parents, offsets, matrix_to_quat(Lp), (F[:, 1:4] * 1000.0) @ C.T,
@@ -515,7 +496,7 @@ def bvh_local(bvh: BvhFile) -> tuple[np.ndarray, np.ndarray]:
             else:
                 e = np.zeros(3)
                 e[a] = 1.0
-                R[:, j] = R[:, j] @ _rodrigues(e, np.deg2rad(v))
+                R[:, j] = R[:, j] @ axis_angle_matrices(e, np.deg2rad(v))
             col += 1
     return R, tr
 
@@ -687,7 +668,7 @@ def retarget(take: SourceTake, joint_map: dict[str, Drive], subject="S1", floor:
             n = n * np.where(np.sum(n * a_ref, axis=-1) < 0, -1.0, 1.0)[:, None]
             ok = nn > 1e-6
             twist = np.where(ok, _signed_angle(a_ref, n, u), 0.0)
-            targets[par] = _rodrigues(u, twist) @ Gt
+            targets[par] = axis_angle_matrices(u, twist) @ Gt
     for j, name in enumerate(JOINTS):
         p = PARENT[j]
         Gp = Gact[:, p] if p >= 0 else np.broadcast_to(np.eye(3), (T, 3, 3))
@@ -714,7 +695,7 @@ def retarget(take: SourceTake, joint_map: dict[str, Drive], subject="S1", floor:
                 L = np.swapaxes(Gp, -1, -2) @ targets[name]
                 theta = decompose(L, [ax])[:, 0]
             Y[:, idx] = theta
-            Gact[:, j] = Gp @ _rodrigues(h, theta)
+            Gact[:, j] = Gp @ axis_angle_matrices(h, theta)
             continue
         L = np.swapaxes(Gp, -1, -2) @ targets[name]
         axes = [ax for _, ax in dofs]
