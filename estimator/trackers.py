@@ -133,3 +133,223 @@ class ParticleFilter(_Tracker):
 
 
 TRACKERS = {"gidrmbo": GIDRMBOTracker, "pf": ParticleFilter}
+
+
+# ----------------------------------------------------------------------------------------------------
+# The two other baselines of the paper (section 4): annealed PF and Gaussian PF.
+
+def _weighted_mean(P: np.ndarray, W: np.ndarray) -> np.ndarray:
+    """Weighted mean of poses (n, 40) with weights W (n,) summing to 1; yaw by a circular mean."""
+    y = W @ P
+    y[layout.YAW] = np.arctan2(W @ np.sin(P[:, layout.YAW]), W @ np.cos(P[:, layout.YAW]))
+    return y
+
+
+def survival_rate(F, beta: float) -> float:
+    """Deutscher's particle survival rate ``ESS / N`` of the weights ``exp(beta F)``, in [1/N, 1]."""
+    W = resampling.normalise_log_weights(beta * np.asarray(F, dtype=np.float64))
+    return resampling.effective_sample_size(W) / len(W)
+
+
+def annealing_beta(F, target: float = 0.5, beta_min: float = 0.0, beta_max: float = 1e4, iters: int = 50) -> float:
+    """The β >= ``beta_min`` at which the weights ``exp(β F)`` have survival rate ``target`` (0 < target < 1).
+
+    Deutscher & Reid's adaptive annealing rate: bisection in log β (the survival rate falls as β rises).
+    Returns ``beta_min`` when the rate is already at or below ``target`` there (so a schedule built
+    from successive layers never goes down), ``beta_max`` when even that leaves more survivors
+    (e.g. all F equal). ``F`` in units of the objective (F in [-100, 0]), β in 1/F units.
+    """
+    if not 0.0 < target < 1.0:
+        raise ValueError(f"target: expected a survival rate in (0, 1), got {target}")
+    F = np.asarray(F, dtype=np.float64)
+    if survival_rate(F, beta_min) <= target:
+        return float(beta_min)
+    if survival_rate(F, beta_max) > target:
+        return float(beta_max)
+    lo, hi = max(beta_min, 1e-9), beta_max
+    if survival_rate(F, lo) <= target:
+        return float(lo)
+    for _ in range(iters):
+        mid = np.sqrt(lo * hi)
+        if survival_rate(F, mid) > target:
+            lo = mid
+        else:
+            hi = mid
+    return float(np.sqrt(lo * hi))
+
+
+def annealing_schedule(F_layers, target: float = 0.5) -> np.ndarray:
+    """β_1 <= ... <= β_M for the F values of successive layers (a list of (n_m,) arrays): each layer's
+    :func:`annealing_beta`, never below the previous layer's β."""
+    betas, b = [], 0.0
+    for F in F_layers:
+        b = annealing_beta(F, target, beta_min=b)
+        betas.append(b)
+    return np.array(betas)
+
+
+def layer_sizes(budget: int, layers: int) -> np.ndarray:
+    """Particles per layer that spend exactly ``budget`` evaluations: ``budget // layers`` each, the
+    first ``budget % layers`` layers one more."""
+    if layers < 1 or budget < 2 * layers:
+        raise ValueError(f"--budget: expected at least 2 particles per layer ({2 * layers} for {layers} layers), "
+                         f"got {budget}")
+    return budget // layers + (np.arange(layers) < budget % layers).astype(np.int64)
+
+
+def _weighted_std(P: np.ndarray, W: np.ndarray) -> np.ndarray:
+    """Per-DOF weighted standard deviation (40,) of poses (n, 40); yaw from wrapped deviations."""
+    D = P - _weighted_mean(P, W)
+    D[:, layout.YAW] = layout.wrap_angle(D[:, layout.YAW])
+    return np.sqrt(W @ (D * D))
+
+
+class AnnealedParticleFilter(_Tracker):
+    """Annealed particle filter (Deutscher, Blake & Reid 2000; Deutscher & Reid 2005) in the full 40-d space.
+
+    Each frame runs ``layers`` (M) layers; layer m diffuses its particles, scores them, weights them by
+    ``exp(β_m F)`` with β_m from :func:`annealing_beta` (survival rate ``survival``, Deutscher's α,
+    β never decreasing within a frame) and resamples into the next layer. Diffusion: layer 1 is the
+    dynamics, a random walk ``N(0, diag(sigma^2))``; layer m > 1 uses, with ``diffusion='set'``,
+    ``shrink`` x the per-DOF weighted std of the previous layer's particle set (Deutscher & Reid 2005:
+    the noise follows the particle covariance), floored at ``sigma_min``; with ``diffusion='geometric'``,
+    ``sigma * shrink**(m-1)``. Every particle is clipped to the joint limits (yaw wrapped). The estimate
+    is the weighted mean of the last layer (yaw by a circular mean) or, with ``estimate='best'``, its best
+    particle. ``n_particles``: an int (every layer) or one count per layer (:func:`layer_sizes` spends an
+    exact budget); evaluations per frame = their sum.
+
+    Defaults measured on ``gidrmbo generate --scene walk-loop --frames 50 --fps 30 --seed 1`` at a budget
+    of 149 (5 layers of 30/30/30/30/29 particles), cpu scorer at 160x120, seeds 0-2, mean 15-marker error:
+    see the README section "Baselines" (sigma = 40 mm / 0.05 rad / 0.08 rad as the PF, survival 0.5,
+    diffusion 'set' with shrink 0.5, sigma_min = 0.1 x sigma).
+    """
+
+    def __init__(self, scorer, n_particles=30, layers: int = 5, sigma: np.ndarray | None = None,
+                 survival: float = 0.5, diffusion: str = "set", shrink: float = 0.5,
+                 sigma_min: np.ndarray | None = None, estimate: str = "mean", scheme: str = "systematic",
+                 seed: int = 0):
+        super().__init__(scorer, seed)
+        if estimate not in ("mean", "best"):
+            raise ValueError(f"estimate: expected 'mean' or 'best', got {estimate!r}")
+        if diffusion not in ("set", "geometric"):
+            raise ValueError(f"diffusion: expected 'set' or 'geometric', got {diffusion!r}")
+        if not 0.0 < survival < 1.0:
+            raise ValueError(f"survival: expected a rate in (0, 1), got {survival}")
+        sizes = np.broadcast_to(np.asarray(n_particles, dtype=np.int64), (layers,)).copy()
+        if layers < 1 or (sizes < 2).any():
+            raise ValueError(f"n_particles: expected at least 2 particles in each of >= 1 layers, got {n_particles}")
+        self.sizes, self.layers = sizes, layers
+        self.sigma = default_sigma(40.0, 0.05, 0.08) if sigma is None else np.asarray(sigma, dtype=np.float64)
+        self.sigma_min = 0.1 * self.sigma if sigma_min is None else np.asarray(sigma_min, dtype=np.float64)
+        self.survival, self.diffusion, self.shrink, self.estimate = survival, diffusion, shrink, estimate
+        self.resample = resampling.SCHEMES[scheme]
+
+    @property
+    def evaluations_per_frame(self) -> int:
+        return int(self.sizes.sum())
+
+    def init(self, y0) -> None:
+        super().init(y0)
+        self.particles_ = np.repeat(self.y_[None], self.sizes[-1], axis=0)
+        self.weights_ = np.full(self.sizes[-1], 1.0 / self.sizes[-1])
+
+    def step(self, observation) -> np.ndarray:
+        self.scorer.observe(observation)
+        P, W = self.particles_, self.weights_
+        beta, betas, ess = 0.0, [], []
+        for m in range(self.layers):
+            if m == 0:
+                sd = self.sigma
+            elif self.diffusion == "geometric":
+                sd = self.sigma * self.shrink ** m
+            else:
+                sd = np.maximum(self.shrink * _weighted_std(P, W), self.sigma_min)
+            P = P[self.resample(W, self.rng_, int(self.sizes[m]))]
+            P = layout.clip_to_limits(P + self.rng_.normal(size=P.shape) * sd)
+            F = self._score(P)
+            beta = annealing_beta(F, self.survival, beta_min=beta)
+            W = resampling.normalise_log_weights(beta * F)
+            betas.append(beta)
+            ess.append(resampling.effective_sample_size(W))
+        y = P[int(np.argmax(F))].copy() if self.estimate == "best" else _weighted_mean(P, W)
+        self.particles_, self.weights_, self.y_ = P, W, y
+        self.history_.append({"F": float(F.max()), "betas": betas, "ess": ess, "evaluations": self.evaluations})
+        return y.copy()
+
+
+def weighted_gaussian(P, W, floor=None, yaw_ref: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Mean (d,) and covariance (d, d) of samples ``P`` (n, d) with normalised weights ``W`` (n,).
+
+    ``Σ = Σ_i W_i (p_i − μ)(p_i − μ)ᵀ + diag(floor²)``: the floor (d,) (same units as P) keeps Σ
+    positive definite when few samples carry the weight. With ``yaw_ref`` (radians) column
+    :data:`layout.YAW` is treated as an angle: deviations are taken wrapped around ``yaw_ref`` and the
+    mean yaw is wrapped to [-π, π).
+    """
+    P = np.asarray(P, dtype=np.float64)
+    W = np.asarray(W, dtype=np.float64)
+    if P.ndim != 2 or W.shape != (len(P),):
+        raise ValueError(f"weighted_gaussian: expected P (n, d) and W (n,), got {P.shape} and {W.shape}")
+    if yaw_ref is not None:
+        P = P.copy()
+        P[:, layout.YAW] = yaw_ref + layout.wrap_angle(P[:, layout.YAW] - yaw_ref)
+    mu = W @ P
+    D = P - mu
+    cov = (D * W[:, None]).T @ D
+    if floor is not None:
+        cov[np.diag_indices_from(cov)] += np.broadcast_to(np.asarray(floor, dtype=np.float64) ** 2, len(mu))
+    if yaw_ref is not None:
+        mu[layout.YAW] = layout.wrap_angle(mu[layout.YAW])
+    return mu, cov
+
+
+class GaussianParticleFilter(_Tracker):
+    """Gaussian particle filter (Kotecha & Djurić 2003) in the full 40-d space.
+
+    The posterior is one Gaussian ``N(μ, Σ)``. Each frame: predict ``Σ ← Σ + diag(sigma^2)`` (random-walk
+    dynamics, μ unchanged); draw ``n_particles`` samples from it, clip them to the joint limits (yaw
+    wrapped); weight by ``exp(F / temperature)``; set μ, Σ to the weighted mean and covariance
+    (:func:`weighted_gaussian`, plus ``diag(floor^2)``); no resampling. The estimate is μ.
+    ``covariance='diag'`` keeps only the diagonal of Σ. Evaluations per frame = ``n_particles``.
+
+    Defaults measured like :class:`AnnealedParticleFilter`'s (README section "Baselines"): sigma as the
+    PF's, temperature 1.0, floor = 0.25 x sigma, full covariance.
+    """
+
+    def __init__(self, scorer, n_particles: int = 150, sigma: np.ndarray | None = None, temperature: float = 1.0,
+                 floor: np.ndarray | None = None, covariance: str = "full", seed: int = 0):
+        super().__init__(scorer, seed)
+        if covariance not in ("full", "diag"):
+            raise ValueError(f"covariance: expected 'full' or 'diag', got {covariance!r}")
+        if n_particles < 2 or temperature <= 0:
+            raise ValueError(f"n_particles >= 2 and temperature > 0 expected, got {n_particles}, {temperature}")
+        self.n_particles, self.temperature, self.covariance = int(n_particles), float(temperature), covariance
+        self.sigma = default_sigma(40.0, 0.05, 0.08) if sigma is None else np.asarray(sigma, dtype=np.float64)
+        self.floor = 0.25 * self.sigma if floor is None else np.asarray(floor, dtype=np.float64)
+
+    @property
+    def evaluations_per_frame(self) -> int:
+        return self.n_particles
+
+    def init(self, y0) -> None:
+        super().init(y0)
+        self.mu_ = self.y_.copy()
+        self.cov_ = np.diag(self.floor ** 2)
+
+    def step(self, observation) -> np.ndarray:
+        self.scorer.observe(observation)
+        cov = self.cov_ + np.diag(self.sigma ** 2)
+        L = np.linalg.cholesky(cov)
+        P = self.mu_ + self.rng_.normal(size=(self.n_particles, layout.STATE_DIM)) @ L.T
+        P = layout.clip_to_limits(P)
+        F = self._score(P)
+        W = resampling.normalise_log_weights(F / self.temperature)
+        mu, cov = weighted_gaussian(P, W, self.floor, yaw_ref=float(self.mu_[layout.YAW]))
+        if self.covariance == "diag":
+            cov = np.diag(np.diag(cov))
+        self.mu_, self.cov_, self.y_ = mu, cov, mu.copy()
+        self.history_.append({"F": float(F.max()), "ess": resampling.effective_sample_size(W),
+                              "evaluations": self.evaluations})
+        return mu.copy()
+
+
+TRACKERS.update({"apf": AnnealedParticleFilter, "gpf": GaussianParticleFilter})

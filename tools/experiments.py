@@ -18,7 +18,7 @@ from tqdm.auto import tqdm
 from estimator import metrics
 from estimator.gidrm import GIDRM
 from estimator.mbo import MBOParams
-from estimator.trackers import GIDRMBOTracker, ParticleFilter
+from estimator.trackers import AnnealedParticleFilter, GaussianParticleFilter, GIDRMBOTracker, ParticleFilter, layer_sizes
 from scenes import body as body_mod
 from scenes import layout
 from scenes.skeleton import Skeleton, markers
@@ -42,15 +42,22 @@ def parse_window(text: str | None, n_frames: int) -> tuple[int, int]:
 
 
 def make_tracker(name: str, scorer, model: GIDRM | None, budget: int | None = None, seed: int = 0, **opts):
-    """A tracker by name. ``budget`` (objective evaluations per frame) sizes the particle filter so
-    that baselines run at the same budget as GIDRMBO."""
+    """A tracker by name: gidrmbo, pf, apf or gpf. ``budget`` (objective evaluations per frame, default
+    150) sizes the baselines so that they run at the same budget as GIDRMBO: pf and gpf draw ``budget``
+    particles, apf spreads exactly ``budget`` over its layers (``layers`` in ``opts``, default 5)."""
     if name == "gidrmbo":
         if model is None:
             raise ValueError("--model: the gidrmbo tracker needs a trained GIDRM model (gidrmbo train)")
         return GIDRMBOTracker(model, scorer, params=MBOParams(**opts), seed=seed)
     if name == "pf":
         return ParticleFilter(scorer, n_particles=int(budget or 150), seed=seed, **opts)
-    raise ValueError(f"--tracker: unknown tracker {name!r}; expected one of gidrmbo, pf")
+    if name == "apf":
+        layers = int(opts.pop("layers", 5))
+        return AnnealedParticleFilter(scorer, n_particles=layer_sizes(int(budget or 150), layers), layers=layers,
+                                      seed=seed, **opts)
+    if name == "gpf":
+        return GaussianParticleFilter(scorer, n_particles=int(budget or 150), seed=seed, **opts)
+    raise ValueError(f"--tracker: unknown tracker {name!r}; expected one of gidrmbo, pf, apf, gpf")
 
 
 def track(dataset, tracker, start: int, stop: int, skeleton: Skeleton, progress: bool = True,
