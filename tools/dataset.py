@@ -17,7 +17,9 @@ Writing goes to ``DIR.partial`` and is renamed to ``DIR`` when every chunk is wr
 directory named ``DIR`` is always complete. ``DIR.partial/progress.json`` records the finished
 frame ranges and a fingerprint of the inputs: a later writer with the same fingerprint resumes
 (skips finished chunks). Chunks are independent objects in the store, so parallel writers can fill
-disjoint frame ranges; only the progress file needs one owner.
+disjoint frame ranges; only the progress file needs one owner. :class:`ChunkStore` (picklable,
+from :meth:`DatasetWriter.store`) writes chunks from another process; the owner records them with
+:meth:`DatasetWriter.mark_done` (see tools.parallel).
 """
 from __future__ import annotations
 
@@ -79,6 +81,47 @@ def fingerprint(poses: np.ndarray, cameras: list[Camera], params: dict) -> str:
     h.update(cameras_to_json(cameras).encode())
     h.update(json.dumps(params, sort_keys=True).encode())
     return h.hexdigest()
+
+
+@dataclass(frozen=True)
+class ChunkStore:
+    """Where and how to write whole chunks of a dataset's arrays; plain data, so it can be sent to
+    another process (or machine sharing the file system) that writes its chunks directly.
+
+    ``root`` is the Zarr store (``DIR.partial/data.zarr``), ``specs`` name -> (shape, dtype).
+    """
+
+    root: str
+    n_frames: int
+    chunk: int
+    specs: dict
+
+    def chunk_ranges(self) -> list[tuple[int, int]]:
+        """Every chunk's frame range [start, stop)."""
+        return [(s, min(s + self.chunk, self.n_frames)) for s in range(0, self.n_frames, self.chunk)]
+
+    def check_range(self, start: int, stop: int) -> None:
+        if (start, stop) not in self.chunk_ranges():
+            raise ValueError(f"chunk [{start}, {stop}) is not one of the dataset's chunk ranges")
+
+    def write(self, start: int, stop: int, arrays: dict) -> None:
+        """Write frames [start, stop) of every array (exactly one chunk each; nothing is recorded)."""
+        import zarr
+
+        self.check_range(start, stop)
+        missing = set(self.specs) - set(arrays)
+        if missing:
+            raise ValueError(f"chunk [{start}, {stop}): missing arrays {sorted(missing)}")
+        checked = {}
+        for name, (shape, dtype) in self.specs.items():
+            a = np.asarray(arrays[name])
+            want = (stop - start,) + tuple(shape[1:])
+            if a.shape != want:
+                raise ValueError(f"chunk [{start}, {stop}): array '{name}' has shape {a.shape}, expected {want}")
+            checked[name] = a.astype(dtype, copy=False)
+        group = zarr.open_group(self.root, mode="r+")
+        for name, a in checked.items():
+            group[name][start:stop] = a
 
 
 class DatasetWriter:
@@ -147,6 +190,10 @@ class DatasetWriter:
     def _write_progress(self) -> None:
         _atomic_json(self.tmp / "progress.json", {"key": self.key, "done": sorted(self.done)})
 
+    def store(self) -> ChunkStore:
+        """A picklable handle that writes chunks of this dataset from any process (absolute path)."""
+        return ChunkStore(str((self.tmp / "data.zarr").resolve()), self.n_frames, self.chunk, dict(self.specs))
+
     def chunk_ranges(self) -> list[tuple[int, int]]:
         """Every chunk's frame range [start, stop)."""
         return [(s, min(s + self.chunk, self.n_frames)) for s in range(0, self.n_frames, self.chunk)]
@@ -157,17 +204,13 @@ class DatasetWriter:
 
     def write_chunk(self, start: int, stop: int, arrays: dict) -> None:
         """Write frames [start, stop) of every array (a whole chunk) and record it as done."""
-        if (start, stop) not in self.chunk_ranges():
-            raise ValueError(f"chunk [{start}, {stop}) is not one of the dataset's chunk ranges")
-        missing = set(self.specs) - set(arrays)
-        if missing:
-            raise ValueError(f"chunk [{start}, {stop}): missing arrays {sorted(missing)}")
-        for name, (shape, dtype) in self.specs.items():
-            a = np.asarray(arrays[name])
-            want = (stop - start,) + shape[1:]
-            if a.shape != want:
-                raise ValueError(f"chunk [{start}, {stop}): array '{name}' has shape {a.shape}, expected {want}")
-            self.root[name][start:stop] = a.astype(dtype, copy=False)
+        self.store().write(start, stop, arrays)
+        self.mark_done(start, stop)
+
+    def mark_done(self, start: int, stop: int) -> None:
+        """Record chunk [start, stop) as written (by :meth:`write_chunk` or another process's
+        :meth:`ChunkStore.write`) in progress.json."""
+        self.store().check_range(start, stop)
         self.done.add((start, stop))
         self._write_progress()
 

@@ -14,8 +14,9 @@ import numpy as np
 from scenes import layout
 from scenes.cameras import Camera, get_rig
 from scenes.motion import Motion
-from scenes.skeleton import Skeleton, get_subject, markers
+from scenes.skeleton import Skeleton, get_subject
 from tools import dataset as ds_mod
+from tools import parallel
 
 PROCEDURAL_ATTRIBUTION = "procedural motion: gidrmbo scenes.gait (no captured data)"
 
@@ -92,21 +93,14 @@ def command_line(args) -> str:
               "--chunk", str(args.chunk)]
     parts += ["--depth"] * args.depth + ["--parts"] * args.parts
     parts += ["--out", str(args.out)] + ["--overwrite"] * args.overwrite
+    if getattr(args, "workers", 1) != 1:
+        parts += ["--workers", str(args.workers)]
+    if getattr(args, "scheduler", None):
+        parts += ["--scheduler", args.scheduler]
     return shlex.join(parts)
 
 
-def render_chunk(renderer, skeleton: Skeleton, cameras: list[Camera], Y: np.ndarray, depth: bool,
-                 parts: bool) -> dict:
-    """All arrays of one frame range: poses, markers (3D mm and 2D px) and the rendered images."""
-    img = renderer.render(Y, depth=depth, parts=parts)
-    m3 = markers(Y, skeleton)
-    out = {"poses": Y, "markers3d": m3, "markers2d": np.stack([c.project(m3) for c in cameras], axis=1),
-           "silhouettes": img["silhouette"]}
-    if depth:
-        out["depth"] = img["depth"]
-    if parts:
-        out["parts"] = img["parts"]
-    return out
+render_chunk = parallel.render_chunk  # kept here for existing importers
 
 
 def generate(args) -> int:
@@ -119,6 +113,9 @@ def generate(args) -> int:
     cameras = get_rig(args.cameras, w, h)
     if args.chunk < 1:
         raise ValueError(f"--chunk: expected a positive number of frames, got {args.chunk}")
+    workers, scheduler = getattr(args, "workers", 1), getattr(args, "scheduler", None)
+    if workers < 1:
+        raise ValueError(f"--workers: expected a positive number of worker processes, got {workers}")
     if out.exists() and not args.overwrite:
         raise FileExistsError(f"{out}: already exists (use --overwrite to replace it)")
     motion = resolve_motion(args.scene, args.motion, args.subject, args.frames, args.fps, args.seed)
@@ -152,33 +149,47 @@ def generate(args) -> int:
         "units": {"length": "mm", "angle": "rad", "image": "px"}, "attributions": attributions,
         "created_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
     }
-    try:
-        renderer = Renderer(body, cameras)
-    except RuntimeError as exc:  # no EGL display: the context's message names the packages
-        raise ValueError(str(exc).splitlines()[0]) from None
-    try:
-        writer = ds_mod.DatasetWriter(out, n_frames=len(Y), cameras=cameras, metadata=metadata, key=key,
-                                      depth=args.depth, parts=args.parts, chunk=args.chunk,
-                                      overwrite=args.overwrite)
-        pending = writer.pending()
-        done_frames = len(Y) - sum(b - a for a, b in pending)
-        if writer.resumed and done_frames:
-            print(f"resuming {writer.tmp}: {done_frames} of {len(Y)} frames already written", file=sys.stderr)
-        with tqdm(total=len(Y), initial=done_frames, unit="frame", desc="generate",
-                  disable=args.quiet or None) as bar:
-            for a, b in pending:
-                writer.write_chunk(a, b, render_chunk(renderer, skeleton, cameras, Y[a:b], args.depth, args.parts))
-                bar.update(b - a)
-    except KeyboardInterrupt:
-        print(f"interrupted: the finished chunks are kept in {ds_mod.partial_path(out)}; run the same command "
-              f"again to resume", file=sys.stderr)
-        return 130
-    finally:
-        renderer.release()
-    writer.commit()
+    if workers > 1 or scheduler:  # Dask: no GL context in this process (workers are spawned)
+        try:
+            parallel.generate_parallel(out, Y, subject=motion.subject, cameras=cameras, metadata=metadata, key=key,
+                                       depth=args.depth, parts=args.parts, chunk=args.chunk,
+                                       overwrite=args.overwrite, workers=workers, scheduler=scheduler,
+                                       progress=not args.quiet)
+        except KeyboardInterrupt:
+            return _interrupted(out)
+    else:
+        try:
+            renderer = Renderer(body, cameras)
+        except RuntimeError as exc:  # no EGL display: the context's message names the packages
+            raise ValueError(str(exc).splitlines()[0]) from None
+        try:
+            writer = ds_mod.DatasetWriter(out, n_frames=len(Y), cameras=cameras, metadata=metadata, key=key,
+                                          depth=args.depth, parts=args.parts, chunk=args.chunk,
+                                          overwrite=args.overwrite)
+            pending = writer.pending()
+            done_frames = len(Y) - sum(b - a for a, b in pending)
+            if writer.resumed and done_frames:
+                print(f"resuming {writer.tmp}: {done_frames} of {len(Y)} frames already written", file=sys.stderr)
+            with tqdm(total=len(Y), initial=done_frames, unit="frame", desc="generate",
+                      disable=args.quiet or None) as bar:
+                for a, b in pending:
+                    writer.write_chunk(a, b, render_chunk(renderer, skeleton, cameras, Y[a:b], args.depth,
+                                                          args.parts))
+                    bar.update(b - a)
+        except KeyboardInterrupt:
+            return _interrupted(out)
+        finally:
+            renderer.release()
+        writer.commit()
     if not args.quiet:
         print(f"wrote {out}: {len(Y)} frames x {len(cameras)} cameras at {w}x{h} ({motion.subject}, {source.get('name') or source.get('path')})")
     return 0
+
+
+def _interrupted(out) -> int:
+    print(f"interrupted: the finished chunks are kept in {ds_mod.partial_path(out)}; run the same command "
+          f"again to resume", file=sys.stderr)
+    return 130
 
 
 def _jsonable(obj):
@@ -212,5 +223,10 @@ def register(sub) -> None:
     p.add_argument("--chunk", type=int, default=16, help="frames per Zarr chunk (default 16)")
     p.add_argument("--out", required=True, help="output dataset directory")
     p.add_argument("--overwrite", action="store_true", help="replace an existing dataset at --out")
+    p.add_argument("--workers", type=int, default=1,
+                   help="render chunks in N worker processes on a local Dask cluster (default 1: in this process)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="render on the workers of a running dask.distributed scheduler, e.g. tcp://host:8786 "
+                        "(they must see --out on a shared file system)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.set_defaults(func=generate)
