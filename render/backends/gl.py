@@ -1,6 +1,6 @@
 """Batched GL scorer backend (moderngl, OpenGL 4.5 core): many hypotheses x views in one instanced draw.
 
-Per chunk of hypotheses: the (chunk, 17, 3, 4) bone matrices go into a shader storage buffer; one
+Per chunk of hypotheses: the (chunk, 17, 3, 4) bone matrices go into a float texture; one
 instanced draw of the rest mesh (instance = hypothesis x view) skins the vertices in the vertex
 shader, projects them with the view's matrix and writes ``gl_Layer`` = instance, so each
 (hypothesis, view) lands in its own layer (back faces culled, no depth test, pixel-centre
@@ -17,7 +17,6 @@ from pathlib import Path
 import numpy as np
 
 SHADERS = Path(__file__).resolve().parent.parent / "shaders"
-MAX_VIEWS = 16
 
 
 def _shader(name: str) -> str:
@@ -42,8 +41,6 @@ class GlBackend:
                  max_batch: int | None = None, max_layer_bytes: int = 64 << 20):
         import moderngl
 
-        if len(cameras) > MAX_VIEWS:
-            raise ValueError(f"cameras: the gl scorer takes at most {MAX_VIEWS} views, got {len(cameras)}")
         self.nv = len(cameras)
         self.width, self.height = cameras[0].width, cameras[0].height
         self._own_ctx = ctx is None
@@ -61,34 +58,50 @@ class GlBackend:
         ctx = self.ctx
         self.n_joints = len(body.skeleton.offsets)
         max_layers = int(ctx.info["GL_MAX_ARRAY_TEXTURE_LAYERS"])
+        max_size = int(ctx.info["GL_MAX_TEXTURE_SIZE"])
+        if self.nv > max_layers:
+            raise ValueError(f"cameras: the gl scorer takes at most {max_layers} views here "
+                             f"(GL_MAX_ARRAY_TEXTURE_LAYERS), got {self.nv}")
         per_layer = ((self.width + 31) // 32) * 4 * self.height
         layers = max(self.nv, min(max_layers, max_layer_bytes // per_layer))
-        self.max_chunk = max(1, layers // self.nv)
+        self.max_chunk = max(1, min(layers // self.nv, max_size))
         if max_batch is not None:
             self.max_chunk = max(1, min(self.max_chunk, int(max_batch)))
 
-        vs = _shader("scorer_skin.vert").replace("MAX_VIEWS", str(MAX_VIEWS))
+        # each vertex's weights in decreasing order: the shader blends only the first `influences`
+        weight = np.asarray(body.bone_weight, np.float32)
+        order = np.argsort(-weight, axis=1, kind="stable")
+        weight = np.take_along_axis(weight, order, axis=1)
+        bone = np.take_along_axis(np.asarray(body.bone_index, np.int32), order, axis=1)
+        self.influences = max(1, int((weight != 0).sum(axis=1).max()))
+        if 3 * self.n_joints > max_size:
+            raise ValueError(f"body: the gl scorer takes at most {max_size // 3} joints here, got {self.n_joints}")
+
+        vs = _shader("scorer_skin.vert").replace("#extension GL_ARB_shader_viewport_layer_array : require",
+                                                  "#extension GL_ARB_shader_viewport_layer_array : require\n"
+                                                  f"#define INFLUENCES {self.influences}", 1)
         self.prog = ctx.program(vertex_shader=vs, fragment_shader=_shader("scorer_count.frag"))
         self.mask_prog = ctx.program(vertex_shader=vs, fragment_shader=_shader("scorer_mask.frag"))
-        vp = np.zeros((MAX_VIEWS, 4, 4), np.float32)
-        for k, c in enumerate(cameras):
-            vp[k] = (c.opengl_projection(near, far) @ c.view_matrix()).T  # column-major for GL
+        vp = np.stack([(c.opengl_projection(near, far) @ c.view_matrix()).T for c in cameras])  # columns
+        self.viewproj = ctx.texture((4, self.nv), 4, np.ascontiguousarray(vp, np.float32).tobytes(), dtype="f4")
+        self.bones = ctx.texture((3 * self.n_joints, self.max_chunk), 4, dtype="f4")
+        for tex in (self.viewproj, self.bones):
+            tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
         for prog in (self.prog, self.mask_prog):
-            prog["viewproj"].write(vp.tobytes())
             prog["n_views"].value = self.nv
-            prog["n_joints"].value = self.n_joints
+            prog["bones"].value = 2
+            prog["viewproj"].value = 3
         self.prog["observed"].value = 1
 
         self.vbo_pos = ctx.buffer(np.ascontiguousarray(body.vertices, np.float32).tobytes())
-        self.vbo_bone = ctx.buffer(np.ascontiguousarray(body.bone_index, np.int32).tobytes())
-        self.vbo_w = ctx.buffer(np.ascontiguousarray(body.bone_weight, np.float32).tobytes())
+        self.vbo_bone = ctx.buffer(np.ascontiguousarray(bone, np.int32).tobytes())
+        self.vbo_w = ctx.buffer(np.ascontiguousarray(weight, np.float32).tobytes())
         self.ibo = ctx.buffer(np.ascontiguousarray(body.faces, np.int32).tobytes())
         attrs = [(self.vbo_pos, "3f", "in_pos"), (self.vbo_bone, "4i", "in_bone"), (self.vbo_w, "4f", "in_weight")]
         self.vao = ctx.vertex_array(self.prog, attrs, index_buffer=self.ibo, index_element_size=4)
         self.mask_vao = ctx.vertex_array(self.mask_prog, attrs, index_buffer=self.ibo, index_element_size=4)
         self.words = (self.width + 31) // 32
         self._bits: dict[int, tuple] = {}  # layer capacity -> (bitmask image, empty framebuffer, zeros)
-        self.bones = ctx.buffer(reserve=self.max_chunk * self.n_joints * 48)
         self.counts_buf = ctx.buffer(reserve=self.max_chunk * self.nv * 8)
         self.obs_tex = ctx.texture_array((self.width, self.height, self.nv), 1, dtype="f1")
         self.obs_tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
@@ -123,6 +136,13 @@ class GlBackend:
             self._targets[cap] = (tex, self.ctx.framebuffer([tex]))
         return self._targets[cap]
 
+    def _write_bones(self, S: np.ndarray) -> None:
+        """Upload the bone matrices (m, n_joints, 3, 4) of one chunk (rows 0..m-1) and bind the matrix textures."""
+        m = len(S)
+        self.bones.write(np.ascontiguousarray(S, np.float32).tobytes(), viewport=(0, 0, 3 * self.n_joints, m))
+        self.bones.use(2)
+        self.viewproj.use(3)
+
     def _counts(self, S: np.ndarray) -> np.ndarray:
         """Bone matrices (n, 17, 3, 4) -> counts (n, Nv, 3) int64 in the order R, B, H."""
         import moderngl
@@ -142,8 +162,7 @@ class GlBackend:
             img, fbo, zeros = self._bitmask(layers)
             img.write(zeros)
             self.counts_buf.clear()
-            self.bones.write(np.ascontiguousarray(S[s0:s1], np.float32).tobytes())
-            self.bones.bind_to_storage_buffer(0)
+            self._write_bones(S[s0:s1])
             self.counts_buf.bind_to_storage_buffer(1)
             img.bind_to_image(0, read=True, write=True)
             self.obs_tex.use(1)
@@ -167,8 +186,7 @@ class GlBackend:
             raise ValueError(f"hypotheses: render_layers takes at most {self.max_chunk}, got {n}")
         layers = n * self.nv
         tex, fbo = self._target(layers)
-        self.bones.write(np.ascontiguousarray(S, np.float32).tobytes())
-        self.bones.bind_to_storage_buffer(0)
+        self._write_bones(S)
         self.ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND)
         self.ctx.enable(moderngl.CULL_FACE)
         self.ctx.front_face = "cw"
@@ -214,6 +232,6 @@ class GlBackend:
             fbo.release()
             img.release()
         self._bits.clear()
-        for obj in (self.vao, self.mask_vao, self.vbo_pos, self.vbo_bone, self.vbo_w, self.ibo, self.bones,
+        for obj in (self.vao, self.mask_vao, self.vbo_pos, self.vbo_bone, self.vbo_w, self.ibo, self.bones, self.viewproj,
                     self.counts_buf, self.obs_tex, self.prog, self.mask_prog):
             obj.release()

@@ -2,31 +2,34 @@
 #extension GL_ARB_shader_viewport_layer_array : require
 // Projection scorer: linear-blend skinning + projection, one instance per (hypothesis, view).
 // Instance i draws hypothesis i / n_views of the chunk into texture-array layer i, seen by view i % n_views.
+// INFLUENCES (1..4, set by the host) = the most non-zero weights any vertex has; the host sorts each
+// vertex's weights in decreasing order, so the columns past INFLUENCES are all zero.
+// Bone and view matrices come from float textures: llvmpipe gathers texels far faster than it loads
+// storage-buffer elements at per-vertex indices, and a texture has no uniform-array size limit.
 layout(location = 0) in vec3 in_pos;      // rest pose, mm
 layout(location = 1) in ivec4 in_bone;    // joint indices
-layout(location = 2) in vec4 in_weight;   // blend weights, sum 1
+layout(location = 2) in vec4 in_weight;   // blend weights, sum 1, decreasing
 
-layout(std430, binding = 0) readonly buffer Bones {
-    vec4 bones[];   // (n_chunk, n_joints, 3) rows of the 3x4 skinning matrices
-};
-
-uniform mat4 viewproj[MAX_VIEWS];  // world mm -> GL clip space, per view
+layout(binding = 2) uniform sampler2D bones;     // RGBA32F (3 n_joints, n_chunk): row h = hypothesis h,
+                                                 // texel 3 j + r = row r of joint j's 3x4 skinning matrix
+layout(binding = 3) uniform sampler2D viewproj;  // RGBA32F (4, n_views): column c of view k's world mm ->
+                                                 // GL clip matrix
 uniform int n_views;
-uniform int n_joints;
 
 void main() {
     int hyp = gl_InstanceID / n_views;
     int view = gl_InstanceID - hyp * n_views;
-    int base = hyp * n_joints * 3;
-    vec4 p = vec4(in_pos, 1.0);
-    vec3 s = vec3(0.0);
-    for (int q = 0; q < 4; ++q) {
+    vec4 r0 = vec4(0.0), r1 = vec4(0.0), r2 = vec4(0.0);  // the blended 3x4 matrix, row by row
+    for (int q = 0; q < INFLUENCES; ++q) {
         float w = in_weight[q];
-        if (w != 0.0) {
-            int o = base + in_bone[q] * 3;
-            s += w * vec3(dot(bones[o], p), dot(bones[o + 1], p), dot(bones[o + 2], p));
-        }
+        int o = in_bone[q] * 3;
+        r0 += w * texelFetch(bones, ivec2(o, hyp), 0);
+        r1 += w * texelFetch(bones, ivec2(o + 1, hyp), 0);
+        r2 += w * texelFetch(bones, ivec2(o + 2, hyp), 0);
     }
-    gl_Position = viewproj[view] * vec4(s, 1.0);
+    vec4 p = vec4(in_pos, 1.0);
+    mat4 vp = mat4(texelFetch(viewproj, ivec2(0, view), 0), texelFetch(viewproj, ivec2(1, view), 0),
+                   texelFetch(viewproj, ivec2(2, view), 0), texelFetch(viewproj, ivec2(3, view), 0));
+    gl_Position = vp * vec4(dot(r0, p), dot(r1, p), dot(r2, p), 1.0);
     gl_Layer = gl_InstanceID;
 }
