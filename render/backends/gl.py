@@ -91,7 +91,6 @@ class GlBackend:
             prog["n_views"].value = self.nv
             prog["bones"].value = 2
             prog["viewproj"].value = 3
-        self.prog["observed"].value = 1
 
         self.vbo_pos = ctx.buffer(np.ascontiguousarray(body.vertices, np.float32).tobytes())
         self.vbo_bone = ctx.buffer(np.ascontiguousarray(bone, np.int32).tobytes())
@@ -101,30 +100,31 @@ class GlBackend:
         self.vao = ctx.vertex_array(self.prog, attrs, index_buffer=self.ibo, index_element_size=4)
         self.mask_vao = ctx.vertex_array(self.mask_prog, attrs, index_buffer=self.ibo, index_element_size=4)
         self.words = (self.width + 31) // 32
-        self._bits: dict[int, tuple] = {}  # layer capacity -> (bitmask image, empty framebuffer, zeros)
-        self.counts_buf = ctx.buffer(reserve=self.max_chunk * self.nv * 8)
-        self.obs_tex = ctx.texture_array((self.width, self.height, self.nv), 1, dtype="f1")
-        self.obs_tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        self.reduce = ctx.compute_shader(_shader("scorer_reduce.comp"))
+        self.reduce["n_views"].value = self.nv
+        self.reduce["words"].value = self.words
+        self.reduce["height"].value = self.height
+        cap = self.max_chunk * self.nv
+        # the coverage bitmask starts clear and the reduction pass clears every layer it counts
+        self.visited = ctx.texture_array((self.words, self.height, cap), 1,
+                                         bytes(self.words * self.height * cap * 4), dtype="u4")
+        self.visited_fbo = ctx.empty_framebuffer((self.width, self.height), layers=cap)
+        self.counts_buf = ctx.buffer(reserve=cap * 8)
+        self.obs_bits = ctx.texture_array((self.words, self.height, self.nv), 1, dtype="u4")
         self._targets: dict[int, tuple] = {}  # layer capacity -> (texture array, framebuffer)
         self.set_observed(np.zeros((self.nv, self.height, self.width), bool))
 
     def _set_observed(self, masks: np.ndarray) -> None:
         """masks (Nv, H, W) bool at the scoring resolution (row v = image row v)."""
-        m = np.ascontiguousarray(np.asarray(masks, bool).astype(np.uint8) * 255)
-        self.obs_tex.write(m.tobytes())
-        self.obs_area = m.reshape(self.nv, -1).astype(bool).sum(axis=1).astype(np.int64)
+        m = np.zeros((self.nv, self.height, 32 * self.words), bool)
+        m[..., :self.width] = np.asarray(masks, bool)
+        bits = np.packbits(m, axis=-1, bitorder="little")  # bit x & 31 of word x >> 5 = pixel x
+        self.obs_bits.write(np.ascontiguousarray(bits).tobytes())
+        self.obs_area = m.reshape(self.nv, -1).sum(axis=1).astype(np.int64)
 
     def _capacity(self, layers: int) -> int:
         cap = 1 << max(0, int(layers - 1).bit_length())  # next power of two, so clears stay small
         return max(min(cap, self.max_chunk * self.nv), layers)
-
-    def _bitmask(self, layers: int):
-        cap = self._capacity(layers)
-        if cap not in self._bits:
-            img = self.ctx.texture_array((self.words, self.height, cap), 1, dtype="u4")
-            fbo = self.ctx.empty_framebuffer((self.width, self.height), layers=cap)
-            self._bits[cap] = (img, fbo, bytes(self.words * self.height * cap * 4))
-        return self._bits[cap]
 
     def _target(self, layers: int):
         import moderngl
@@ -159,16 +159,17 @@ class GlBackend:
             s1 = min(n, s0 + self.max_chunk)
             m = s1 - s0
             layers = m * self.nv
-            img, fbo, zeros = self._bitmask(layers)
-            img.write(zeros)
-            self.counts_buf.clear()
             self._write_bones(S[s0:s1])
-            self.counts_buf.bind_to_storage_buffer(1)
-            img.bind_to_image(0, read=True, write=True)
-            self.obs_tex.use(1)
-            fbo.use()
-            fbo.viewport = (0, 0, self.width, self.height)
+            self.visited.bind_to_image(0, read=True, write=True)
+            self.visited_fbo.use()
+            self.visited_fbo.viewport = (0, 0, self.width, self.height)
             self.vao.render(moderngl.TRIANGLES, instances=layers)
+            ctx.memory_barrier()  # the bits are visible to the reduction
+            self.obs_bits.bind_to_image(1, read=True, write=False)
+            self.counts_buf.clear(size=layers * 8)
+            self.counts_buf.bind_to_storage_buffer(1)
+            self.reduce["layers"].value = layers
+            self.reduce.run(group_x=(layers * self.height + 63) // 64)
             ctx.memory_barrier()
             bh = np.frombuffer(self.counts_buf.read(size=layers * 8), np.uint32).reshape(m, self.nv, 2)
             out[s0:s1, :, 1] = bh[..., 0]
@@ -228,10 +229,7 @@ class GlBackend:
             fbo.release()
             tex.release()
         self._targets.clear()
-        for img, fbo, _ in self._bits.values():
-            fbo.release()
-            img.release()
-        self._bits.clear()
         for obj in (self.vao, self.mask_vao, self.vbo_pos, self.vbo_bone, self.vbo_w, self.ibo, self.bones, self.viewproj,
-                    self.counts_buf, self.obs_tex, self.prog, self.mask_prog):
+                    self.counts_buf, self.obs_bits, self.visited, self.visited_fbo, self.reduce, self.prog,
+                    self.mask_prog):
             obj.release()
