@@ -15,7 +15,8 @@ Workers are separate processes started with ``spawn`` (never ``fork``: a GL cont
 a fork); each keeps one cached :class:`render.silhouettes.Renderer` per body, camera rig and thread,
 so its EGL context is created once per worker, not once per chunk. With a remote scheduler every
 worker must have gidrmbo installed and see ``DIR.partial`` at the same absolute path (a shared file
-system).
+system). Workers are spawned, so a script that calls :func:`generate_parallel` must guard its entry
+point with ``if __name__ == "__main__":``.
 """
 from __future__ import annotations
 
@@ -152,8 +153,13 @@ def dask_client(workers: int = 2, scheduler: str | None = None):
     if method not in START_METHODS:  # fork would copy the parent's GL state into the workers
         method = "spawn"
     with dask.config.set({"distributed.worker.multiprocessing-method": method}):
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=logging.ERROR)
+        try:
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                   dashboard_address=None, silence_logs=logging.ERROR)
+        except RuntimeError as exc:  # typically a script without a __main__ guard, re-run by spawn
+            raise RuntimeError(f"cannot start {workers} local Dask worker processes ({_first_line(exc)}); "
+                               "workers are spawned, so a script that calls this must guard its entry point "
+                               "with `if __name__ == '__main__':`") from exc
     with cluster, Client(cluster, set_as_default=False) as client:
         yield client
 
@@ -191,18 +197,23 @@ def fill_parallel(writer: ds_mod.DatasetWriter, job: RenderJob, Y: np.ndarray, c
     return rendered
 
 
-def generate_parallel(out, poses: np.ndarray, *, subject: str, cameras: list[Camera], metadata: dict, key: str,
+def generate_parallel(out, poses: np.ndarray, *, subject: str, cameras: list[Camera], metadata: dict,
+                      key: str | None = None,
                       depth: bool = False, parts: bool = False, chunk: int = 16, overwrite: bool = False,
                       workers: int = 2, scheduler: str | None = None, client=None,
                       progress: bool = True) -> Path:
     """Write the dataset of ``poses`` (T, 40) seen by ``cameras`` to ``out`` with Dask workers.
 
-    ``metadata`` and ``key`` as for :class:`tools.dataset.DatasetWriter` (same key as the in-process
-    path, so either can resume the other's ``out.partial``). Uses ``client`` if given, else
+    ``metadata`` and ``key`` as for :class:`tools.dataset.DatasetWriter` (``gidrmbo generate`` passes
+    the key of its in-process path, so either can resume the other's ``out.partial``; default: the
+    fingerprint of poses, cameras, subject, images and chunking). Uses ``client`` if given, else
     :func:`dask_client` (``workers`` local processes, or the workers of ``scheduler``). Nothing is
     created on disk before the workers are reachable. Returns ``out``.
     """
     poses = np.asarray(poses, dtype=np.float64)
+    if key is None:
+        key = ds_mod.fingerprint(poses, cameras, {"subject": subject, "depth": bool(depth), "parts": bool(parts),
+                                                  "chunk": int(chunk)})
     job = RenderJob.make(subject, cameras, depth, parts)
     ctx = contextlib.nullcontext(client) if client is not None else dask_client(workers, scheduler)
     with ctx as cl:

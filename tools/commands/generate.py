@@ -227,6 +227,6 @@ def register(sub) -> None:
                    help="render chunks in N worker processes on a local Dask cluster (default 1: in this process)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="render on the workers of a running dask.distributed scheduler, e.g. tcp://host:8786 "
-                        "(they must see --out on a shared file system)")
+                        "(they must see --out on a shared file system; --workers is then ignored)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.set_defaults(func=generate)
