@@ -59,9 +59,10 @@ class GlBackend:
         self.n_joints = len(body.skeleton.offsets)
         max_layers = int(ctx.info["GL_MAX_ARRAY_TEXTURE_LAYERS"])
         max_size = int(ctx.info["GL_MAX_TEXTURE_SIZE"])
-        if self.nv > max_layers:
-            raise ValueError(f"cameras: the gl scorer takes at most {max_layers} views here "
-                             f"(GL_MAX_ARRAY_TEXTURE_LAYERS), got {self.nv}")
+        max_views = min(max_layers, int(ctx.info["GL_MAX_UNIFORM_BLOCK_SIZE"]) // 64)
+        if self.nv > max_views:
+            raise ValueError(f"cameras: the gl scorer takes at most {max_views} views here "
+                             f"(GL_MAX_ARRAY_TEXTURE_LAYERS, GL_MAX_UNIFORM_BLOCK_SIZE), got {self.nv}")
         per_layer = ((self.width + 31) // 32) * 4 * self.height
         layers = max(self.nv, min(max_layers, max_layer_bytes // per_layer))
         self.max_chunk = max(1, min(layers // self.nv, max_size))
@@ -79,18 +80,18 @@ class GlBackend:
 
         vs = _shader("scorer_skin.vert").replace("#extension GL_ARB_shader_viewport_layer_array : require",
                                                   "#extension GL_ARB_shader_viewport_layer_array : require\n"
-                                                  f"#define INFLUENCES {self.influences}", 1)
+                                                  f"#define INFLUENCES {self.influences}\n"
+                                                  f"#define N_VIEWS {self.nv}", 1)
         self.prog = ctx.program(vertex_shader=vs, fragment_shader=_shader("scorer_count.frag"))
         self.mask_prog = ctx.program(vertex_shader=vs, fragment_shader=_shader("scorer_mask.frag"))
         vp = np.stack([(c.opengl_projection(near, far) @ c.view_matrix()).T for c in cameras])  # columns
-        self.viewproj = ctx.texture((4, self.nv), 4, np.ascontiguousarray(vp, np.float32).tobytes(), dtype="f4")
+        self.viewproj = ctx.buffer(np.ascontiguousarray(vp, np.float32).tobytes())  # std140 mat4[n_views]
         self.bones = ctx.texture((3 * self.n_joints, self.max_chunk), 4, dtype="f4")
-        for tex in (self.viewproj, self.bones):
-            tex.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        self.bones.filter = (moderngl.NEAREST, moderngl.NEAREST)
         for prog in (self.prog, self.mask_prog):
             prog["n_views"].value = self.nv
             prog["bones"].value = 2
-            prog["viewproj"].value = 3
+            prog["Views"].binding = 0
 
         self.vbo_pos = ctx.buffer(np.ascontiguousarray(body.vertices, np.float32).tobytes())
         self.vbo_bone = ctx.buffer(np.ascontiguousarray(bone, np.int32).tobytes())
@@ -141,7 +142,7 @@ class GlBackend:
         m = len(S)
         self.bones.write(np.ascontiguousarray(S, np.float32).tobytes(), viewport=(0, 0, 3 * self.n_joints, m))
         self.bones.use(2)
-        self.viewproj.use(3)
+        self.viewproj.bind_to_uniform_block(0)
 
     def _counts(self, S: np.ndarray) -> np.ndarray:
         """Bone matrices (n, 17, 3, 4) -> counts (n, Nv, 3) int64 in the order R, B, H."""
