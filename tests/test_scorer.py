@@ -292,3 +292,25 @@ def test_bench_scorer_reports_rates_and_ratios():
     assert res["agreement"]["cpu"] <= 0.002 + 1 / 200
     assert res["triangles"] == get_body("S1", coarse=True).n_triangles
     assert "hyp/s" in format_scorer(res)
+
+
+def test_gl_takes_more_than_16_views_and_counts_each_like_its_camera(body, cams, gl_scorer, observed, hyps):
+    """20 views (the 3 rig cameras repeated): every view's counts equal those of its camera alone, in
+    one batch and across several chunks, and the counting pass leaves no bits behind between calls."""
+    gl_scorer.observe(observed)
+    expect = gl_scorer.counts(hyps[:12])
+    rig = [cams[k % 3] for k in range(20)]
+    with render.Scorer(body, rig, RES, backend="gl", ctx=gl_scorer._backend.ctx, max_batch=5) as s:
+        masks = [observed[k % 3] for k in range(20)]
+        masks[4] = None  # a camera without a mask: R = 0 there, B counts the whole model
+        s.observe(masks)
+        got = s.counts(hyps[:12])
+        again = s.counts(hyps[:12])
+    assert got.shape == (12, 20, 3)
+    np.testing.assert_array_equal(again, got)
+    for k in range(20):
+        if k == 4:
+            np.testing.assert_array_equal(got[:, k, 0], 0)
+            np.testing.assert_array_equal(got[:, k, 1], expect[:, 1, 1] + expect[:, 1, 2])
+        else:
+            np.testing.assert_array_equal(got[:, k], expect[:, k % 3])

@@ -1,14 +1,20 @@
 """Batched GL scorer backend (moderngl, OpenGL 4.5 core): many hypotheses x views in one instanced draw.
 
-Per chunk of hypotheses: the (chunk, 17, 3, 4) bone matrices go into a float texture; one
-instanced draw of the rest mesh (instance = hypothesis x view) skins the vertices in the vertex
-shader, projects them with the view's matrix and writes ``gl_Layer`` = instance, so each
+Per chunk of hypotheses: the (chunk, 17, 3, 4) bone matrices go into a float texture (one row per
+hypothesis), the view matrices sit in a uniform block; one instanced draw of the rest mesh
+(instance = hypothesis x view) skins the vertices in the vertex shader (only as many influences as
+the body uses), projects them with the view's matrix and writes ``gl_Layer`` = instance, so each
 (hypothesis, view) lands in its own layer (back faces culled, no depth test, pixel-centre
-sampling). The counting pass needs no colour target: the fragment shader
-sets the pixel's bit in a layered r32ui bitmask image (``imageAtomicOr``) and, on the first
-visit only, adds 1 to B or H of its layer in a storage buffer according to the observed mask of
-its view (a second texture array, one layer per view). Only the counts (8 bytes per layer) are
-read back. Chunks are bounded by GL_MAX_ARRAY_TEXTURE_LAYERS and by ``max_layer_bytes``.
+sampling). The draw needs no colour target: the fragment shader sets the pixel's bit in a layered
+r32ui bitmask image (``imageAtomicOr``, so overlapping triangles count once). A compute pass then,
+per (layer, row), popcounts the bits against the observed bitmask of the layer's view, adds B and H
+to the layer's counts and zeroes the bits it read (no clearing pass). Only the counts (8 bytes per
+layer) are read back. Chunks are bounded by GL_MAX_ARRAY_TEXTURE_LAYERS, GL_MAX_TEXTURE_SIZE, the
+compute work-group count and ``max_layer_bytes``.
+
+On llvmpipe the CPU time goes to vertex processing and triangle setup on the application thread
+(~75 %: 1,160 triangles per hypothesis and view, most under 2 px), the fragment pass (~20 %) and
+the reduction (~3 %).
 """
 from __future__ import annotations
 
@@ -65,6 +71,7 @@ class GlBackend:
                              f"(GL_MAX_ARRAY_TEXTURE_LAYERS, GL_MAX_UNIFORM_BLOCK_SIZE), got {self.nv}")
         per_layer = ((self.width + 31) // 32) * 4 * self.height
         layers = max(self.nv, min(max_layers, max_layer_bytes // per_layer))
+        layers = min(layers, 65535 * 64 // self.height)  # reduction work groups (64 rows each) <= 65535
         self.max_chunk = max(1, min(layers // self.nv, max_size))
         if max_batch is not None:
             self.max_chunk = max(1, min(self.max_chunk, int(max_batch)))
@@ -164,14 +171,18 @@ class GlBackend:
             self.visited.bind_to_image(0, read=True, write=True)
             self.visited_fbo.use()
             self.visited_fbo.viewport = (0, 0, self.width, self.height)
-            self.vao.render(moderngl.TRIANGLES, instances=layers)
-            ctx.memory_barrier()  # the bits are visible to the reduction
-            self.obs_bits.bind_to_image(1, read=True, write=False)
-            self.counts_buf.clear(size=layers * 8)
-            self.counts_buf.bind_to_storage_buffer(1)
-            self.reduce["layers"].value = layers
-            self.reduce.run(group_x=(layers * self.height + 63) // 64)
-            ctx.memory_barrier()
+            try:
+                self.vao.render(moderngl.TRIANGLES, instances=layers)
+                ctx.memory_barrier()  # the bits are visible to the reduction
+                self.obs_bits.bind_to_image(1, read=True, write=False)
+                self.counts_buf.clear(size=layers * 8)
+                self.counts_buf.bind_to_storage_buffer(1)
+                self.reduce["layers"].value = layers
+                self.reduce.run(group_x=(layers * self.height + 63) // 64)
+                ctx.memory_barrier()
+            except BaseException:  # (e.g. KeyboardInterrupt) the bits may be left set: clear them all
+                self.visited.write(bytes(self.words * self.height * self.visited.layers * 4))
+                raise
             bh = np.frombuffer(self.counts_buf.read(size=layers * 8), np.uint32).reshape(m, self.nv, 2)
             out[s0:s1, :, 1] = bh[..., 0]
             out[s0:s1, :, 2] = bh[..., 1]
