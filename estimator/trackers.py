@@ -219,13 +219,17 @@ class AnnealedParticleFilter(_Tracker):
     exact budget); evaluations per frame = their sum.
 
     Defaults measured on ``gidrmbo generate --scene walk-loop --frames 50 --fps 30 --seed 1`` at a budget
-    of 149 (5 layers of 30/30/30/30/29 particles), cpu scorer at 160x120, seeds 0-2, mean 15-marker error:
-    see the README section "Baselines" (sigma = 40 mm / 0.05 rad / 0.08 rad as the PF, survival 0.5,
-    diffusion 'set' with shrink 0.5, sigma_min = 0.1 x sigma).
+    of 149 (layers 30/30/30/30/29), cpu scorer at 160x120, mean 15-marker error over seeds 0-2: a sweep of
+    sigma in {0.5, 1, 1.5} x the PF's (40 mm, 0.05 rad root, 0.08 rad joints), survival in {0.3, 0.5, 0.7}
+    and diffusion in {set 0.3/0.5/0.8, geometric 0.5/0.7} (45 settings). Marginal means: survival 0.3 /
+    0.5 / 0.7 -> 175 / 189 / 238 mm; geometric 0.7 161, set 0.3 183, set 0.5 187, geometric 0.5 196, set
+    0.8 268 mm; sigma x0.5 / x1 / x1.5 -> 192 / 193 / 216 mm. Chosen: the PF's sigma, survival 0.3,
+    geometric shrink 0.7: 148 mm (seeds 0-2), 162 mm on held-out seeds 3-7 (PF there: 148 mm; the seed
+    spread, +-25 mm, is larger than the gaps between the best settings).
     """
 
     def __init__(self, scorer, n_particles=30, layers: int = 5, sigma: np.ndarray | None = None,
-                 survival: float = 0.5, diffusion: str = "set", shrink: float = 0.5,
+                 survival: float = 0.3, diffusion: str = "geometric", shrink: float = 0.7,
                  sigma_min: np.ndarray | None = None, estimate: str = "mean", scheme: str = "systematic",
                  seed: int = 0):
         super().__init__(scorer, seed)
@@ -311,11 +315,16 @@ class GaussianParticleFilter(_Tracker):
     (:func:`weighted_gaussian`, plus ``diag(floor^2)``); no resampling. The estimate is μ.
     ``covariance='diag'`` keeps only the diagonal of Σ. Evaluations per frame = ``n_particles``.
 
-    Defaults measured like :class:`AnnealedParticleFilter`'s (README section "Baselines"): sigma as the
-    PF's, temperature 1.0, floor = 0.25 x sigma, full covariance.
+    Defaults measured like :class:`AnnealedParticleFilter`'s (walk-loop, 50 frames, 30 fps, budget 149):
+    a sweep of sigma in {0.5, 1, 1.5} x the PF's, temperature T in {0.25, 0.5, 1, 2, 4} (F units, F in
+    [-100, 0]) and floor in {0.1, 0.25, 0.5} x sigma, plus diagonal covariance (51 settings, seeds 0-2).
+    Marginal means: sigma x0.5 / x1 / x1.5 -> 182 / 149 / 153 mm; T 0.25..4 -> 174 / 165 / 155 / 151 /
+    166 mm; floor 0.1 / 0.25 / 0.5 -> 170 / 162 / 153 mm; full 161 vs diag 164 mm. Chosen: the PF's sigma
+    and T = 2 (as the PF), floor 0.25 x sigma, full covariance: 143 mm (seeds 0-2), 150 mm on held-out
+    seeds 3-7 (PF 148 mm); the best settings differ by less than the seed spread (+-25 mm).
     """
 
-    def __init__(self, scorer, n_particles: int = 150, sigma: np.ndarray | None = None, temperature: float = 1.0,
+    def __init__(self, scorer, n_particles: int = 150, sigma: np.ndarray | None = None, temperature: float = 2.0,
                  floor: np.ndarray | None = None, covariance: str = "full", seed: int = 0):
         super().__init__(scorer, seed)
         if covariance not in ("full", "diag"):
