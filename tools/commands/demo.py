@@ -1,7 +1,8 @@
 """`gidrmbo demo`: the main job end to end on the built-in default scene.
 
 generate (walk-loop, S1, humaneva3) -> train GIDRM (another lap, other seed) -> estimate with GIDRMBO
-and with the particle filter at the same evaluation budget -> report (errors.png, overlays, report.html).
+and with the PF, APF and GPF baselines at the same evaluation budget -> report (errors.png, overlays,
+report.html).
 Each step is the same sub-command a user would type; rerunning skips the steps whose output exists.
 """
 from __future__ import annotations
@@ -25,10 +26,13 @@ def demo(args) -> int:
                         "--subject", args.subject, "--seed", str(args.seed + 1), "--out", str(out / "latent.png")]),
         ("run_gidrmbo", ["estimate", str(out / "dataset"), "--tracker", "gidrmbo", "--model", str(out / "model.npz"),
                          "--seed", str(args.seed), "--out", str(out / "run_gidrmbo")]),
-        ("run_pf", ["estimate", str(out / "dataset"), "--tracker", "pf", "--model", str(out / "model.npz"),
-                    "--seed", str(args.seed), "--out", str(out / "run_pf")]),
-        ("report", ["report", str(out / "run_gidrmbo"), str(out / "run_pf"), "--out", str(out / "report")]),
     ]
+    baselines = ("pf", "apf", "gpf")
+    for name in baselines:  # at GIDRMBO's evaluation budget (estimate reads it from the model)
+        steps.append((f"run_{name}", ["estimate", str(out / "dataset"), "--tracker", name, "--model",
+                                      str(out / "model.npz"), "--seed", str(args.seed), "--out", str(out / f"run_{name}")]))
+    steps.append(("report", ["report", str(out / "run_gidrmbo")] + [str(out / f"run_{b}") for b in baselines]
+                  + ["--out", str(out / "report")]))
     for target, argv in steps:
         if (out / target).exists() and target != "report":
             print(f"demo: {out / target} exists, skipped")
@@ -45,8 +49,8 @@ def demo(args) -> int:
 def register(sub) -> None:
     p = sub.add_parser("demo", help="generate -> train -> estimate -> report on the default scene",
                        description="The main job on the built-in walk-loop scene: render a dataset, train GIDRM on a "
-                                   "different lap, track with GIDRMBO and the particle filter at an equal "
-                                   "evaluation budget, and write a report.")
+                                   "different lap, track with GIDRMBO and the PF/APF/GPF baselines at an "
+                                   "equal evaluation budget, and write a report.")
     p.add_argument("--out", default="runs/demo", help="output directory (default runs/demo)")
     p.add_argument("--scene", default="walk-loop")
     p.add_argument("--subject", default="S1")
