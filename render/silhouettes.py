@@ -64,14 +64,21 @@ class Renderer:
         self._objects: list = []
         self._fbos: dict = {}
         self.ctx = create_context() if ctx is None else ctx
+        try:
+            with self.ctx:  # make it current: another context may have been created since
+                self._build(body, cameras, near, far, max_layers)
+        except BaseException:
+            self.release()
+            raise
+
+    def _build(self, body: BodyMesh, cameras: list[Camera], near: float, far: float, max_layers) -> None:
+        """Shaders, buffers and textures of this renderer (its context is current)."""
         ctx = self.ctx
         if "GL_ARB_shader_viewport_layer_array" not in ctx.extensions:
-            self.release()
             raise RuntimeError(f"Renderer: the GL driver ({renderer_name(ctx)}) lacks "
                                "GL_ARB_shader_viewport_layer_array (Mesa >= 18 or a recent GPU driver has it)")
         limit = int(ctx.info["GL_MAX_TEXTURE_SIZE"])
         if self.width > limit or self.height > limit:
-            self.release()
             raise ValueError(f"cameras: resolution {self.width}x{self.height} exceeds the GL limit {limit} px")
         layers = min(int(ctx.info["GL_MAX_ARRAY_TEXTURE_LAYERS"]), MAX_PASS_BYTES // (4 * self.width * self.height))
         self.max_layers = max(1, min(layers, max_layers or layers))  # images per pass
@@ -116,8 +123,10 @@ class Renderer:
 
     def release(self) -> None:
         """Free every GL object (and the context if this renderer created it). Idempotent."""
-        for obj in reversed(self._objects):
-            obj.release()
+        if self._objects and self.ctx is not None:
+            with self.ctx:
+                for obj in reversed(self._objects):
+                    obj.release()
         self._objects.clear()
         self._fbos.clear()
         if self._own_ctx and self.ctx is not None:
@@ -140,6 +149,10 @@ class Renderer:
         """
         if self.ctx is None:
             raise RuntimeError("Renderer: render() after release()")
+        with self.ctx:  # current for this call, whatever context was used last in this thread
+            return self._render(Y, depth, parts)
+
+    def _render(self, Y, depth: bool, parts: bool) -> dict:
         Y = layout.validate_poses(Y, "poses")
         n, C, H, W = len(Y), len(self.cameras), self.height, self.width
         keyed = depth or parts

@@ -181,3 +181,26 @@ def test_context_helpers(ctx):
     with pytest.raises(RuntimeError) as e:
         create_context(backend="no-such-backend")
     assert DEBIAN_PACKAGES in str(e.value) and "\n" not in str(e.value)
+
+
+def test_renderer_makes_its_context_current_after_other_contexts():
+    """Creating another GL context (e.g. a Scorer's) must not change what a Renderer draws."""
+    from render.context import create_context
+    from scenes.body import get_body
+    from scenes.cameras import humaneva3
+    from scenes.skeleton import standing_pose
+    from render.silhouettes import Renderer
+
+    body = get_body("S1", coarse=True)
+    y = standing_pose(body.skeleton)
+    with Renderer(body, humaneva3(160, 120)) as r:
+        before = r.render(y)["silhouette"]
+        other = create_context()
+        with other:
+            other.clear()
+        after = r.render(y)["silhouette"]
+        other.release()
+        again = r.render(y)["silhouette"]
+    assert 500 < before.sum() < 0.2 * before.size
+    np.testing.assert_array_equal(after, before)
+    np.testing.assert_array_equal(again, before)
