@@ -12,6 +12,8 @@ the same :class:`render.Scorer` objective F (eq. 1) so that comparisons run at a
 """
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
+
 import numpy as np
 
 from estimator import resampling
@@ -27,7 +29,7 @@ def default_sigma(root_mm: float = 15.0, root_rad: float = 0.03, joint_rad: floa
     return s
 
 
-class _Tracker:
+class _Tracker(ABC):
     def __init__(self, scorer, seed: int = 0):
         self.scorer = scorer
         self.seed = seed
@@ -38,6 +40,28 @@ class _Tracker:
         self.rng_ = np.random.default_rng(self.seed)
         self.evaluations = 0
         self.history_: list[dict] = []
+
+    def step(self, observation) -> np.ndarray:
+        """Estimate the pose (40,) of the next frame from its silhouettes (one mask or None per camera).
+
+        A frame where no camera sees anything (all blocked) costs no evaluation: the tracker coasts
+        (:meth:`_coast`) and the frame is marked ``observed: False`` in ``history_``.
+        """
+        self.scorer.observe(observation)
+        if not self.scorer.valid.any():
+            y = self._coast()
+            self.y_ = y
+            self.history_.append({"F": None, "evaluations": self.evaluations, "observed": False})
+            return y.copy()
+        return self._update()
+
+    def _coast(self) -> np.ndarray:
+        """The estimate of a frame without observations: the last one (baselines have no motion model)."""
+        return self.y_.copy()
+
+    @abstractmethod
+    def _update(self) -> np.ndarray:
+        """One frame's estimate (40,) once ``scorer.observe`` has set a non-empty observation."""
 
     def _score(self, Y) -> np.ndarray:
         Y = np.atleast_2d(Y)
@@ -61,8 +85,16 @@ class GIDRMBOTracker(_Tracker):
     def evaluations_per_frame(self) -> int:
         return 2 * self.params.evaluations_per_call() - 1 + self.h_bar
 
-    def step(self, observation) -> np.ndarray:
-        self.scorer.observe(observation)
+    def _coast(self) -> np.ndarray:
+        """Without observations, follow the learned dynamics: x_t+1 = mean GPDM step from g(y_t),
+        per sub-vector, mapped back through f (what the latent model knows of the motion)."""
+        y = self.y_.copy()
+        for sub in (self.model.root_, self.model.pose_):
+            x = np.atleast_2d(sub.transform(y[sub.slice]))
+            y[sub.slice] = np.atleast_2d(sub.inverse_transform(sub.next_latent(x)))[0]
+        return y
+
+    def _update(self) -> np.ndarray:
         y = self.y_.copy()
         F_y = None
         for sub in (self.model.root_, self.model.pose_):
@@ -114,8 +146,7 @@ class ParticleFilter(_Tracker):
         super().init(y0)
         self.particles_ = np.repeat(self.y_[None], self.n_particles, axis=0)
 
-    def step(self, observation) -> np.ndarray:
-        self.scorer.observe(observation)
+    def _update(self) -> np.ndarray:
         P = self.particles_ + self.rng_.normal(size=self.particles_.shape) * self.sigma
         P = layout.clip_to_limits(P)
         F = self._score(P)
@@ -257,8 +288,7 @@ class AnnealedParticleFilter(_Tracker):
         self.particles_ = np.repeat(self.y_[None], self.sizes[-1], axis=0)
         self.weights_ = np.full(self.sizes[-1], 1.0 / self.sizes[-1])
 
-    def step(self, observation) -> np.ndarray:
-        self.scorer.observe(observation)
+    def _update(self) -> np.ndarray:
         P, W = self.particles_, self.weights_
         beta, betas, ess = 0.0, [], []
         for m in range(self.layers):
@@ -344,8 +374,7 @@ class GaussianParticleFilter(_Tracker):
         self.mu_ = self.y_.copy()
         self.cov_ = np.diag(self.floor ** 2)
 
-    def step(self, observation) -> np.ndarray:
-        self.scorer.observe(observation)
+    def _update(self) -> np.ndarray:
         cov = self.cov_ + np.diag(self.sigma ** 2)
         L = np.linalg.cholesky(cov)
         P = self.mu_ + self.rng_.normal(size=(self.n_particles, layout.STATE_DIM)) @ L.T

@@ -58,3 +58,31 @@ def test_estimate_bad_input_is_one_line(workdir, capsys):
                  "--out", str(workdir / "x")]) == 2
     assert "--frames" in capsys.readouterr().err
     assert not (workdir / "x").exists()
+
+
+@pytest.mark.parametrize("tracker", ["gidrmbo", "pf", "apf", "gpf"])
+def test_all_cameras_blocked_for_some_frames(workdir, tracker):
+    """Experiment C's situation: every view empty for frames 3-5; the run goes on without scoring
+    those frames and picks the body up again afterwards."""
+    from estimator.gidrm import GIDRM
+    from render.scorer import Scorer
+    from scenes.body import get_body
+    from tools.dataset import open_dataset
+    from tools.experiments import make_tracker, track
+
+    ds = open_dataset(workdir / "ds")
+    body = get_body("S1", coarse=True)
+    model = GIDRM.load(workdir / "model.npz")
+
+    def blind(t, masks):
+        return [None] * len(masks) if 3 <= t <= 5 else masks
+
+    with Scorer(body, ds.cameras, resolution=(160, 120), backend="cpu") as sc:
+        trk = make_tracker(tracker, sc, model, budget=149, seed=0)
+        r = track(ds, trk, 0, 10, body.skeleton, progress=False, occlude=blind)
+    assert list(r["evaluations"][3:6]) == [0, 0, 0]
+    assert all(e > 0 for e in r["evaluations"][6:])
+    assert [h.get("observed", True) for h in trk.history_] == [t not in (3, 4, 5) for t in range(1, 10)]
+    assert np.isfinite(r["estimates"]).all()
+    if tracker == "gidrmbo":  # the latent dynamics carry it through the gap
+        assert r["errors_mm"][6:].mean() < 80.0, r["errors_mm"]
