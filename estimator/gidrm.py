@@ -139,11 +139,14 @@ class SubVectorModel:
         With ``return_var`` also the GP predictive variance of the scaled features, (n, n_features)."""
         X = np.asarray(X, dtype=np.float64)
         single = X.ndim == 1
+        if not return_var:  # the hot path of the manifold search: no variance solve
+            out = self.from_features(self.gpdm_.predict(np.atleast_2d(X), return_var=False))
+            return out[0] if single else out
         mean, var = self.gpdm_.predict(np.atleast_2d(X))
         out = self.from_features(mean)
         if single:
             out, var = out[0], var[0]
-        return (out, var) if return_var else out
+        return out, var
 
     def next_latent(self, X) -> np.ndarray:
         """Mean latent dynamics step x_t -> x_t+1 (for trackers)."""

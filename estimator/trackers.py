@@ -109,7 +109,7 @@ class GIDRMBOTracker(_Tracker):
                                        self.params, self.rng_, F_prev=F_y)
         if self.h_bar:
             samples = y + self.rng_.normal(size=(self.h_bar, layout.STATE_DIM)) * self.sigma_fine
-            samples[:, layout.YAW] = layout.wrap_angle(samples[:, layout.YAW])
+            samples = layout.clip_to_limits(samples)  # limits as for every baseline; yaw wrapped
             Fs = self._score(samples)
             j = int(np.argmax(Fs))
             if Fs[j] > F_y:

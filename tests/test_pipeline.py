@@ -86,3 +86,19 @@ def test_all_cameras_blocked_for_some_frames(workdir, tracker):
     assert np.isfinite(r["estimates"]).all()
     if tracker == "gidrmbo":  # the latent dynamics carry it through the gap
         assert r["errors_mm"][6:].mean() < 80.0, r["errors_mm"]
+
+
+def test_estimate_never_deletes_a_folder_that_is_not_a_run(workdir, capsys):
+    victim = workdir / "precious"
+    victim.mkdir()
+    (victim / "thesis.txt").write_text("years of work")
+    assert main(["estimate", str(workdir / "ds"), "--tracker", "pf", "--frames", "0:3", "--out", str(victim),
+                 "--quiet"]) == 2
+    assert "not a gidrmbo run directory" in capsys.readouterr().err
+    assert (victim / "thesis.txt").read_text() == "years of work"
+    # a run directory is replaced by a new run of the same name
+    run = workdir / "run_twice"
+    for frames in ("0:3", "0:4"):
+        assert main(["estimate", str(workdir / "ds"), "--tracker", "pf", "--frames", frames, "--out", str(run),
+                     "--quiet"]) == 0
+    assert len(read_run(run)["errors_mm"]) == 4 and not (workdir / "run_twice.old").exists()

@@ -38,6 +38,8 @@ def parse_window(text: str | None, n_frames: int) -> tuple[int, int]:
         raise ValueError(f"--frames: expected START:STOP (frame indices), got {text!r}") from None
     if not 0 <= start < stop <= n_frames:
         raise ValueError(f"--frames: window {start}:{stop} is outside the dataset's 0:{n_frames}")
+    if stop - start < 2:
+        raise ValueError(f"--frames: window {start}:{stop} has no frame to track after the first (needs >= 2 frames)")
     return start, stop
 
 
@@ -45,18 +47,21 @@ def make_tracker(name: str, scorer, model: GIDRM | None, budget: int | None = No
     """A tracker by name: gidrmbo, pf, apf or gpf. ``budget`` (objective evaluations per frame, default
     150) sizes the baselines so that they run at the same budget as GIDRMBO: pf and gpf draw ``budget``
     particles, apf spreads exactly ``budget`` over its layers (``layers`` in ``opts``, default 5)."""
+    if budget is not None and int(budget) < 2:
+        raise ValueError(f"--budget: expected at least 2 objective evaluations per frame, got {budget}")
+    budget = 150 if budget is None else int(budget)
     if name == "gidrmbo":
         if model is None:
             raise ValueError("--model: the gidrmbo tracker needs a trained GIDRM model (gidrmbo train)")
         return GIDRMBOTracker(model, scorer, params=MBOParams(**opts), seed=seed)
     if name == "pf":
-        return ParticleFilter(scorer, n_particles=int(budget or 150), seed=seed, **opts)
+        return ParticleFilter(scorer, n_particles=budget, seed=seed, **opts)
     if name == "apf":
         layers = int(opts.pop("layers", 5))
-        return AnnealedParticleFilter(scorer, n_particles=layer_sizes(int(budget or 150), layers), layers=layers,
+        return AnnealedParticleFilter(scorer, n_particles=layer_sizes(budget, layers), layers=layers,
                                       seed=seed, **opts)
     if name == "gpf":
-        return GaussianParticleFilter(scorer, n_particles=int(budget or 150), seed=seed, **opts)
+        return GaussianParticleFilter(scorer, n_particles=budget, seed=seed, **opts)
     raise ValueError(f"--tracker: unknown tracker {name!r}; expected one of gidrmbo, pf, apf, gpf")
 
 
@@ -90,6 +95,8 @@ def track(dataset, tracker, start: int, stop: int, skeleton: Skeleton, progress:
 
 def write_run(out, result: dict, settings: dict) -> Path:
     out = Path(out)
+    if out.exists() and not _is_run_dir(out):
+        raise FileExistsError(f"{out}: exists and is not a gidrmbo run directory; choose another --out")
     tmp = out.with_name(out.name + ".partial")
     if tmp.exists():
         shutil.rmtree(tmp)
@@ -104,10 +111,23 @@ def write_run(out, result: dict, settings: dict) -> Path:
            "evaluations_per_frame": float(np.mean(result["evaluations"][1:])) if frames else 0.0,
            "seconds": result["seconds"], "seconds_per_frame": result["seconds"] / max(frames, 1)}
     (tmp / "run.json").write_text(json.dumps(doc, indent=2))
-    if out.exists():
-        shutil.rmtree(out)
-    os.replace(tmp, out)
+    if out.exists():  # an earlier run of the same name: swap it out, then delete it
+        old = out.with_name(out.name + ".old")
+        if old.exists():
+            shutil.rmtree(old)
+        os.replace(out, old)
+        os.replace(tmp, out)
+        shutil.rmtree(old)
+    else:
+        os.replace(tmp, out)
     return out
+
+
+def _is_run_dir(path: Path) -> bool:
+    try:
+        return json.loads((path / "run.json").read_text()).get("format") == "gidrmbo-run"
+    except (OSError, ValueError, AttributeError):
+        return False
 
 
 def read_run(path) -> dict:
@@ -136,6 +156,8 @@ def run_estimation(dataset_dir, out, tracker: str = "gidrmbo", model_path=None, 
     """
     from render.scorer import Scorer
 
+    if Path(out).exists() and not _is_run_dir(Path(out)):  # before any work, not after
+        raise FileExistsError(f"{out}: exists and is not a gidrmbo run directory; choose another --out")
     ds = open_dataset(dataset_dir)
     start, stop = parse_window(frames, ds.n_frames)
     model = GIDRM.load(model_path) if model_path else None
