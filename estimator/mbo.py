@@ -34,12 +34,23 @@ class MBOParams:
         return (5 + 4 * self.n_ls + 1) + self.n_lns * self.rounds + 1
 
 
-def linear_search_points(X_train: np.ndarray, i_star: int, n_ls: int, cyclic: bool = True) -> np.ndarray:
-    """S_L: the knots B2, B1, i*, F1, F2 (indices wrapping when ``cyclic``) and ``n_ls`` evenly spaced
-    interior points on each of the 4 segments between them, (5 + 4 n_ls, q)."""
-    N = len(X_train)
-    offs = np.arange(-2, 3)
-    idx = (i_star + offs) % N if cyclic else np.clip(i_star + offs, 0, N - 1)
+def linear_search_points(X_train: np.ndarray, i_star: int, n_ls: int, cyclic: bool = True,
+                         lengths=None) -> np.ndarray:
+    """S_L: the knots B2, B1, i*, F1, F2 and ``n_ls`` evenly spaced interior points on each of the 4
+    segments between them, (5 + 4 n_ls, q).
+
+    The knots stay inside the training sequence that holds i* (``lengths``: frames per sequence, in
+    order; default one sequence); they wrap around it when it is a closed cycle (``cyclic``) and
+    stop at its ends otherwise.
+    """
+    lengths = [len(X_train)] if lengths is None else [int(n) for n in lengths]
+    start = 0
+    for n in lengths:  # the sequence that holds i*
+        if i_star < start + n:
+            break
+        start += n
+    offs = (i_star - start) + np.arange(-2, 3)
+    idx = start + (offs % n if cyclic else np.clip(offs, 0, n - 1))
     knots = X_train[idx]
     s = (np.arange(1, n_ls + 1) / (n_ls + 1))[:, None]
     inner = [knots[k] + s * (knots[k + 1] - knots[k]) for k in range(4)]
@@ -56,15 +67,18 @@ def _perturb(centres: np.ndarray, L: float, rng: np.random.Generator) -> np.ndar
 
 
 def mbo_search(objective, f, g, X_train: np.ndarray, y_prev: np.ndarray, params: MBOParams,
-               rng: np.random.Generator, F_prev: float | None = None) -> tuple[np.ndarray, float, int]:
+               rng: np.random.Generator, F_prev: float | None = None, lengths=None,
+               cyclic: bool | None = None) -> tuple[np.ndarray, float, int]:
     """One sub-vector update. Returns (best sub-vector (D_s,), its F, objective evaluations used).
 
     The result is never worse than ``y_prev`` (eq. 22). ``F_prev``, when known, saves one evaluation.
+    ``lengths`` (frames per training sequence) and ``cyclic`` (each sequence a closed cycle; default
+    ``params.cyclic``) tell the linear search where the ring wraps or ends.
     """
     evals = 0
     x_prev = np.asarray(g(y_prev), dtype=np.float64).reshape(-1)
     i_star = int(np.argmin(np.linalg.norm(X_train - x_prev, axis=1)))  # eq. 15
-    S_L = linear_search_points(X_train, i_star, params.n_ls, params.cyclic)
+    S_L = linear_search_points(X_train, i_star, params.n_ls, params.cyclic if cyclic is None else cyclic, lengths)
     S_LE = np.vstack([S_L, x_prev])
     F_LE = np.asarray(objective(f(S_LE)), dtype=np.float64)
     evals += len(S_LE)

@@ -106,7 +106,8 @@ class GIDRMBOTracker(_Tracker):
                 return self._score(Yfull)
 
             y[sl], F_y, _ = mbo_search(objective, sub.inverse_transform, sub.transform, sub.X_, y[sl],
-                                       self.params, self.rng_, F_prev=F_y)
+                                       self.params, self.rng_, F_prev=F_y, lengths=sub.lengths_,
+                                       cyclic=sub.gpdm_.cyclic)
         if self.h_bar:
             samples = y + self.rng_.normal(size=(self.h_bar, layout.STATE_DIM)) * self.sigma_fine
             samples = layout.clip_to_limits(samples)  # limits as for every baseline; yaw wrapped

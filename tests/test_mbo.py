@@ -54,3 +54,14 @@ def test_never_worse_than_previous():
     y, F, _ = mbo_search(objective, f, g, X_TRAIN, y_prev, MBOParams(), rng)
     np.testing.assert_array_equal(y, y_prev)
     assert F == 0.0
+
+
+def test_linear_search_stays_inside_its_sequence():
+    X = np.arange(30, dtype=float)[:, None] * np.ones((1, 3))  # two sequences of 10 and 20 frames
+    lengths = [10, 20]
+    S = linear_search_points(X, 11, 1, cyclic=False, lengths=lengths)  # 2nd frame of the 2nd sequence
+    np.testing.assert_array_equal(S[:5, 0], [10, 10, 11, 12, 13])  # clamped at its start, not into seq 1
+    S = linear_search_points(X, 11, 1, cyclic=True, lengths=lengths)
+    np.testing.assert_array_equal(S[:5, 0], [29, 10, 11, 12, 13])  # wraps to the end of its own cycle
+    S = linear_search_points(X, 9, 1, cyclic=False, lengths=lengths)
+    np.testing.assert_array_equal(S[:5, 0], [7, 8, 9, 9, 9])
