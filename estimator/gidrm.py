@@ -297,7 +297,8 @@ class GIDRM:
                 header = json.loads(str(z["header"]))
                 arrays = {k: z[k] for k in z.files if k != "header"}
         except (KeyError, ValueError, OSError, json.JSONDecodeError) as e:
-            raise ValueError(f"{path}: not a GIDRM model npz (needs a JSON 'header' array): {e}") from None
+            # never echo numpy's "load it unsafely with allow_pickle" advice about an untrusted file
+            raise ValueError(f"{path}: not a GIDRM model npz (needs a JSON 'header' array; {type(e).__name__})") from None
         fmt = header.get("format") if isinstance(header, dict) else None
         if fmt != FORMAT:
             raise ValueError(f"{path}: header field 'format' is {fmt!r}, expected {FORMAT!r} "

@@ -15,16 +15,21 @@ DEBIAN_PACKAGES = "libegl1 libgl1 libgl1-mesa-dri"
 _SOFTWARE = ("llvmpipe", "softpipe", "swrast", "software rasterizer", "lavapipe")
 
 
+class GLContextError(RuntimeError):
+    """No OpenGL context could be opened (the message names the packages to install)."""
+
+
 def create_context(backend: str = "egl") -> moderngl.Context:
     """A standalone moderngl context (OpenGL >= 3.3 core) on ``backend`` ('egl' by default).
 
-    Raises RuntimeError with one line naming the packages to install if no context can be opened.
+    Raises GLContextError (a RuntimeError) with one line naming the packages to install if no
+    context can be opened.
     """
     try:
         ctx = moderngl.create_context(standalone=True, backend=backend, require=REQUIRED_GL)
     except Exception as exc:  # glcontext raises plain Exceptions with multi-line texts
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise RuntimeError(f"cannot open an OpenGL {REQUIRED_GL // 100}.{REQUIRED_GL % 100 // 10} context "
+        raise GLContextError(f"cannot open an OpenGL {REQUIRED_GL // 100}.{REQUIRED_GL % 100 // 10} context "
                            f"on backend {backend!r} ({first}); on Debian/Ubuntu install: "
                            f"apt-get install {DEBIAN_PACKAGES}") from None
     return ctx

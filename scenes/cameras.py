@@ -153,10 +153,13 @@ def camera_from_dict(d: dict, where: str = "camera") -> Camera:
     if not isinstance(d, dict):
         raise ValueError(f"{where}: expected an object with name, width, height, K, R, t")
     name = str(d.get("name", where))
-    width = _field(d, "width", where, kind=int)
-    height = _field(d, "height", where, kind=int)
-    if width <= 0 or height <= 0:
-        raise ValueError(f"{where}: fields 'width' and 'height' must be positive integers")
+    for key in ("width", "height"):
+        if key not in d:
+            raise ValueError(f"{where}: missing field '{key}'")
+        v = d[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or v != int(v) or v <= 0:
+            raise ValueError(f"{where}: field '{key}' must be a positive integer (px), got {v!r}")
+    width, height = int(d["width"]), int(d["height"])
     K = _field(d, "K", where, (3, 3))
     if K[0, 0] <= 0 or K[1, 1] <= 0 or K[2, 2] != 1 or np.any(K[1:, 0] != 0) or K[2, 1] != 0:
         raise ValueError(f"{where}: field 'K' must be upper triangular with fx, fy > 0 and K[2][2] = 1")
@@ -164,7 +167,15 @@ def camera_from_dict(d: dict, where: str = "camera") -> Camera:
     if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
         raise ValueError(f"{where}: field 'R' must be a rotation matrix (orthonormal, det +1)")
     t = _field(d, "t", where, (3,))
-    dist = np.asarray(d.get("dist", np.zeros(5)), dtype=np.float64).reshape(-1)
+    dist = np.zeros(5)
+    if "dist" in d:
+        try:
+            dist = np.asarray(d["dist"], dtype=np.float64).reshape(-1)
+        except (TypeError, ValueError):
+            dist = None
+        if dist is None or dist.size > 14 or not np.isfinite(dist).all():
+            raise ValueError(f"{where}: field 'dist' must be a list of at most 14 finite OpenCV distortion "
+                             f"coefficients, got {d['dist']!r}")
     return Camera(name, K, R, t, width, height, dist)
 
 

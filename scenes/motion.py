@@ -75,8 +75,18 @@ class Motion:
         try:
             with np.load(path, allow_pickle=False) as z:
                 poses, header = z["poses"], json.loads(str(z["header"]))
-        except (KeyError, ValueError, OSError) as e:
-            raise ValueError(f"{path}: not a gidrmbo motion npz (needs arrays 'poses' and 'header'): {e}") from None
-        m = cls(poses, header["fps"], header.get("subject", "S1"), header.get("source", str(path)),
-                header.get("meta", {}))
-        return m
+        except (KeyError, ValueError, OSError) as e:  # no numpy text: it suggests unpickling the file
+            raise ValueError(f"{path}: not a gidrmbo motion npz (needs arrays 'poses' and 'header'; "
+                             f"{type(e).__name__})") from None
+        if not isinstance(header, dict) or "fps" not in header:
+            raise ValueError(f"{path}: header must be a JSON object with field 'fps' (frames per second)")
+        version = str(header.get("layout_version", layout.LAYOUT_VERSION))
+        if version.split(".")[0] != layout.LAYOUT_VERSION.split(".")[0]:
+            raise ValueError(f"{path}: header field 'layout_version' is {version!r}, incompatible with "
+                             f"{layout.LAYOUT_VERSION!r}")
+        try:
+            fps = float(header["fps"])
+        except (TypeError, ValueError):
+            raise ValueError(f"{path}: header field 'fps' must be a number, got {header['fps']!r}") from None
+        return cls(poses, fps, str(header.get("subject", "S1")), str(header.get("source", path)),
+                   header.get("meta", {}) if isinstance(header.get("meta"), dict) else {})

@@ -62,6 +62,8 @@ def test_json_round_trip(tmp_path):
     (lambda c: c.update(R=[[1, 0, 0], [0, 1, 0], [0, 0, 2]]), "field 'R'"),
     (lambda c: c.update(t=[0, 0]), "field 't'"),
     (lambda c: c.update(width=-3), "'width'"),
+    (lambda c: c.update(height=480.5), "'height'"),
+    (lambda c: c.update(dist="abc"), "field 'dist'"),
 ])
 def test_bad_camera_json_names_the_field(tmp_path, mutate, needle):
     data = json.loads(cm.cameras_to_json(cm.humaneva3()))

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
 
@@ -41,14 +42,23 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except BrokenPipeError:  # output piped into `head` and the like: not an error
-        import os
-
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
-    except (UserError, ValueError, FileNotFoundError, FileExistsError, KeyError) as exc:
+    except _user_errors() as exc:
+        if os.environ.get("GIDRMBO_DEBUG"):  # the full traceback, for bug reports
+            raise
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
         print(f"gidrmbo {args.command}: error: {msg}", file=sys.stderr)
         return 2
+
+
+def _user_errors() -> tuple:
+    """Exceptions that carry a one-line message for the user (bad input, missing files, no GL
+    context, an asset that cannot be fetched); set GIDRMBO_DEBUG=1 to see their tracebacks."""
+    from render.context import GLContextError
+    from scenes.assets import AssetError
+
+    return (UserError, ValueError, FileNotFoundError, FileExistsError, KeyError, GLContextError, AssetError)
 
 
 if __name__ == "__main__":

@@ -78,6 +78,8 @@ def run(args) -> int:
     from estimator.gidrm import GIDRM
 
     m = resolve_motion(args.motion, args.scene, args.fps, args.frames, args.subject, args.seed, args.window)
+    if args.cycles is not None and args.cycles < 1:
+        raise ValueError(f"--cycles: expected a positive number of gait cycles, got {args.cycles}")
     if args.cycles:
         from estimator.gidrm import cycle_window, gait_period
 
