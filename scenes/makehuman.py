@@ -266,7 +266,7 @@ def _decimate(V, tris, W, target: int):
 def build_body(coarse: bool = False):
     """The MH :class:`scenes.body.BodyMesh` (full: 13,380 vertices, ~26.7k triangles; coarse: ~1.5k
     triangles). Fetches the ``makehuman`` asset on first use (FileNotFoundError/AssetError if it can't)."""
-    from scenes.body import PART_NAMES, BodyMesh
+    from scenes.body import BodyMesh
 
     V, tris, heads, bones, W = _preskin()
     if coarse:

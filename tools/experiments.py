@@ -24,23 +24,7 @@ from scenes import layout
 from scenes.skeleton import Skeleton, markers
 from tools import __version__
 from tools.dataset import open_dataset
-
-
-def parse_window(text: str | None, n_frames: int) -> tuple[int, int]:
-    """'START:STOP' (python-style, STOP exclusive, either may be empty) -> (start, stop)."""
-    if not text:
-        return 0, n_frames
-    try:
-        a, b = text.split(":")
-        start = int(a) if a else 0
-        stop = int(b) if b else n_frames
-    except ValueError:
-        raise ValueError(f"--frames: expected START:STOP (frame indices), got {text!r}") from None
-    if not 0 <= start < stop <= n_frames:
-        raise ValueError(f"--frames: window {start}:{stop} is outside the dataset's 0:{n_frames}")
-    if stop - start < 2:
-        raise ValueError(f"--frames: window {start}:{stop} has no frame to track after the first (needs >= 2 frames)")
-    return start, stop
+from tools.sources import parse_window
 
 
 def make_tracker(name: str, scorer, model: GIDRM | None, budget: int | None = None, seed: int = 0, **opts):
@@ -159,7 +143,9 @@ def run_estimation(dataset_dir, out, tracker: str = "gidrmbo", model_path=None, 
     if Path(out).exists() and not _is_run_dir(Path(out)):  # before any work, not after
         raise FileExistsError(f"{out}: exists and is not a gidrmbo run directory; choose another --out")
     ds = open_dataset(dataset_dir)
-    start, stop = parse_window(frames, ds.n_frames)
+    start, stop = parse_window(frames, ds.n_frames, "--frames")
+    if stop - start < 2:
+        raise ValueError(f"--frames: window {start}:{stop} has no frame to track after the first (needs >= 2 frames)")
     model = GIDRM.load(model_path) if model_path else None
     subj = subject or ds.subject
     body = body_mod.get_body(subj, coarse=coarse)

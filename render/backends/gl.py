@@ -45,8 +45,6 @@ class GlBackend:
 
     def __init__(self, body, cameras, near: float = 100.0, far: float = 20000.0, ctx=None,
                  max_batch: int | None = None, max_layer_bytes: int = 64 << 20):
-        import moderngl
-
         self.nv = len(cameras)
         self.width, self.height = cameras[0].width, cameras[0].height
         self._own_ctx = ctx is None

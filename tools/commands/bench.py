@@ -29,7 +29,7 @@ def register(sub) -> None:
     bsub = p.add_subparsers(dest="bench", metavar="WHAT")
     s = bsub.add_parser("scorer", help="cpu / gl batched / gl one at a time / reference (pyrender), side by side")
     s.add_argument("--json", action="store_true", help="print the result as JSON (keys hyp_per_s, ratio_vs_reference)")
-    s.add_argument("--backends", default="", help=f"comma list (default: all of cpu,gl,gl_single,reference)")
+    s.add_argument("--backends", default="", help="comma list (default: all of cpu,gl,gl_single,reference)")
     s.add_argument("--resolution", default="160x120", help="scoring resolution WIDTHxHEIGHT px (default 160x120)")
     s.add_argument("--batch", type=int, default=1024, help="hypotheses per call (default 1024)")
     s.add_argument("--subject", default="S1", help="body subject (default S1)")

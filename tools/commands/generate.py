@@ -3,8 +3,6 @@ from __future__ import annotations
 
 import datetime as _dt
 import hashlib
-import importlib
-import importlib.util
 import shlex
 import sys
 from pathlib import Path
@@ -12,10 +10,11 @@ from pathlib import Path
 import numpy as np
 
 from scenes import layout
-from scenes.cameras import Camera, get_rig
+from scenes.cameras import get_rig
 from scenes.motion import Motion
 from scenes.skeleton import Skeleton, get_subject
 from tools import dataset as ds_mod
+from tools.sources import load_motion_file
 from tools import parallel
 
 PROCEDURAL_ATTRIBUTION = "procedural motion: gidrmbo scenes.gait (no captured data)"
@@ -32,19 +31,6 @@ def parse_resolution(text: str) -> tuple[int, int]:
     return w, h
 
 
-def load_motion_file(path: str, subject: str | None = None) -> Motion:
-    """A motion from a file: gidrmbo npz via Motion.load, other formats via scenes.importers
-    (retargeted onto ``subject``, default S1)."""
-    p = Path(path)
-    if not p.exists():
-        raise FileNotFoundError(f"{p}: no such motion file")
-    if p.suffix.lower() == ".npz":
-        return Motion.load(p)
-    if importlib.util.find_spec("scenes.importers") is None:
-        raise ValueError(f"{p}: unsupported motion format '{p.suffix}'; expected a gidrmbo .npz motion")
-    return importlib.import_module("scenes.importers").load_motion(p, subject=subject or "S1")
-
-
 def resolve_motion(scene: str | None, motion: str | None, subject: str | None, frames: int | None,
                    fps: float | None, seed: int) -> Motion:
     """The motion to render (validated), from a named scene or a motion file."""
@@ -58,9 +44,7 @@ def resolve_motion(scene: str | None, motion: str | None, subject: str | None, f
         from scenes.presets import make_scene
 
         return make_scene(scene, frames=frames, fps=fps or 60.0, subject=subject or "S1", seed=seed)
-    m = load_motion_file(motion, subject)
-    if fps is not None and fps != m.fps:
-        m = m.resample(fps)
+    m = load_motion_file(motion, fps, subject)
     if subject is not None:
         m.subject = subject
     get_subject(m.subject)

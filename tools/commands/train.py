@@ -1,65 +1,16 @@
 """`gidrmbo train`: fit a GIDRM (GPDM + OLS back-mapping per sub-vector) to a motion and save it."""
 from __future__ import annotations
 
-import importlib
 import time
-from pathlib import Path
 
-
-def parse_window(text: str | None, n: int, where: str = "--window"):
-    """'START:STOP' (either side may be empty; negative counts from the end) -> (start, stop)."""
-    if text is None:
-        return 0, n
-    parts = text.split(":")
-    try:
-        if len(parts) != 2:
-            raise ValueError
-        start = int(parts[0]) if parts[0].strip() else 0
-        stop = int(parts[1]) if parts[1].strip() else n
-    except ValueError:
-        raise ValueError(f"{where}: expected START:STOP frame numbers, e.g. 0:260, got {text!r}") from None
-    start, stop = (start + n if start < 0 else start), (stop + n if stop < 0 else stop)
-    if not 0 <= start < stop <= n:
-        raise ValueError(f"{where}: window {text!r} is outside the motion's frames 0..{n}")
-    return start, stop
-
-
-def _importers():
-    try:
-        return importlib.import_module("scenes.importers")
-    except ImportError:
-        return None
-
-
-def load_motion_file(path: str, fps: float | None = None, subject: str = "S1"):
-    """A Motion from a file: gidrmbo .npz, or any format scenes.importers understands (DeepMimic .txt/.json)."""
-    from scenes.motion import Motion
-
-    p = Path(path)
-    if not p.exists():
-        raise FileNotFoundError(f"{p}: no such motion file")
-    imp = _importers()
-    if imp is not None and hasattr(imp, "load_motion"):
-        return imp.load_motion(p, fps=fps, subject=subject)
-    elif p.suffix.lower() == ".npz":
-        m = Motion.load(p)
-    elif p.suffix.lower() in (".txt", ".json") and imp is not None and hasattr(imp, "load_deepmimic"):
-        m = imp.load_deepmimic(p, subject=subject)
-    else:
-        raise ValueError(f"{p}: unsupported motion file; expected a gidrmbo .npz or a DeepMimic .txt/.json")
-    return m.resample(fps) if fps else m
+from tools.sources import load_motion_file, parse_window
 
 
 def make_scene_motion(name: str, frames: int | None = None, fps: float | None = None, subject: str = "S1",
                       seed: int = 0):
-    try:
-        presets = importlib.import_module("scenes.presets")
-    except ImportError:
-        raise ValueError(f"--scene {name!r}: synthetic scenes are not available (scenes.presets missing)") from None
-    kw = {"frames": frames, "subject": subject, "seed": seed}
-    if fps:
-        kw["fps"] = fps
-    return presets.make_scene(name, **kw)
+    from scenes.presets import make_scene
+
+    return make_scene(name, frames=frames, subject=subject, seed=seed, **({"fps": fps} if fps else {}))
 
 
 def resolve_motion(motion: str | None = None, scene: str | None = None, fps: float | None = None,
