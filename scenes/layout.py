@@ -226,7 +226,10 @@ def format_table() -> str:
         else:
             lo, hi = f"{'-inf':>9}", f"{'inf':>9}"
         sign = "-" if d.mirror_sign < 0 else "+"
+        mirror_txt = sign + NAMES[d.mirror] + (" (world)" if d.index < ROOT.stop and d.mirror_sign < 0 else "")
         lines.append(f"{d.index:>3}  {d.name:<24}{d.joint or '-':<12}{d.axis:<5}{lo}{hi}  "
-                     f"{sign + NAMES[d.mirror]:<24}{d.meaning}")
+                     f"{mirror_txt:<24}{d.meaning}")
+    lines.append("mirror(y) swaps left and right in the body's own frame and keeps the root; the root signs "
+                 "marked (world) apply to mirror(y, world=True), the reflection of the whole scene")
     lines.append("markers: " + ", ".join(MARKERS))
     return "\n".join(lines)
