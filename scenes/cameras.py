@@ -97,6 +97,9 @@ def look_at(name: str, eye, target, fov_x_deg: float = 50.0, width: int = 640, h
     z = target - eye
     z /= np.linalg.norm(z)
     x = np.cross(z, [0.0, 0.0, 1.0])
+    if np.linalg.norm(x) < 1e-9:
+        raise ValueError(f"camera {name}: look_at needs a viewing direction that is not vertical "
+                         f"(eye {eye.tolist()}, target {target.tolist()})")
     x /= np.linalg.norm(x)
     y = np.cross(z, x)  # image down
     R = np.stack([x, y, z])

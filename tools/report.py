@@ -133,7 +133,9 @@ def write_report(run_dirs: list, out, overlay_frames: int = 6) -> Path:
         tmp = out / (name + ".tmp")
         tmp.write_text(text)
         os.replace(tmp, out / name)
-    (out / "summary.json").write_text(json.dumps([{"run": r["path"], "settings": r["settings"], **r["summary"],
+    tmp = out / "summary.json.tmp"
+    tmp.write_text(json.dumps([{"run": r["path"], "settings": r["settings"], **r["summary"],
                                                    "evaluations_per_frame": r["evaluations_per_frame"]}
                                                   for r in runs], indent=2))
+    os.replace(tmp, out / "summary.json")
     return out
