@@ -19,7 +19,13 @@ from estimator import resampling
 
 @dataclass(frozen=True)
 class MBOParams:
-    """Free parameters the paper does not fix (defaults chosen by measurement, see README)."""
+    """Free parameters the paper does not fix.
+
+    Defaults chosen by a sweep at 149 evaluations per frame, over walk-loop and jog-loop at 30 fps
+    with 3 seeds each (mean error over the 6 runs): these defaults 33.1 mm; T0 = 0.5: 35.2;
+    12 x 4 rounds: 35.8; T0 = 8: 37.4; 24 x 2 rounds: 38.7; p_L = 2: 41.5; n_ls = 1 with 32
+    fine-tuning samples: 46.7; cooling 0.8: 47.8; p_L = 0.5: 52.7; no fine-tuning: 91.5.
+    """
 
     n_ls: int = 3  # interior points per linear-search segment (4 segments)
     n_lns: int = 16  # Boltzmann samples per round
