@@ -39,7 +39,10 @@ def test_report_writes_pictures_and_tables(workdir):
         pytest.skip("needs the runs of the tracking test")
     out = workdir / "report"
     assert main(["report", str(workdir / "run_gidrmbo"), str(workdir / "run_pf"), "--out", str(out),
-                 "--overlay-frames", "3"]) == 0
+                 "--overlay-frames", "3", "--video"]) == 0
+    import imageio.v3 as iio
+
+    assert iio.imread(out / "tracking_run_gidrmbo.mp4").shape == (10, 240, 3 * 320, 3)  # every frame
     from PIL import Image
 
     assert Image.open(out / "errors.png").size[0] > 500

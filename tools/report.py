@@ -59,8 +59,9 @@ def overlay_tile(observed: np.ndarray, model: np.ndarray) -> np.ndarray:
     return img
 
 
-def overlays(run: dict, path, n_frames: int = 6, width: int = 320) -> None:
-    """A grid (frames x cameras) of observed vs estimated silhouettes at ``width`` px per tile."""
+def overlay_rows(run: dict, frames, width: int = 320) -> list[np.ndarray]:
+    """One RGB row (H, C*width, 3) per run frame index in ``frames``: observed vs estimated
+    silhouettes of every camera, labelled with the frame's error."""
     from PIL import Image, ImageDraw
 
     from render.silhouettes import Renderer
@@ -70,16 +71,15 @@ def overlays(run: dict, path, n_frames: int = 6, width: int = 320) -> None:
     s = run["settings"]
     ds = open_dataset(s["dataset"])
     start = s["frames"][0]
-    T = len(run["estimates"])
-    picks = np.unique(np.linspace(0, T - 1, min(n_frames, T)).round().astype(int))
     w0, h0 = ds.resolution
     h = int(round(width * h0 / w0))
     cams = [c.scaled(width, h) for c in ds.cameras]
     body_name = s.get("scorer_body", ds.subject).replace("-coarse", "")
+    frames = np.asarray(frames, dtype=int)
     with Renderer(get_body(body_name), cams) as r:
-        model = r.render(run["estimates"][picks])["silhouette"]
+        model = r.render(run["estimates"][frames])["silhouette"]
     rows = []
-    for k, t in enumerate(picks):
+    for k, t in enumerate(frames):
         obs = np.asarray(ds.silhouettes[start + t])
         tiles = []
         for c in range(len(cams)):
@@ -89,10 +89,30 @@ def overlays(run: dict, path, n_frames: int = 6, width: int = 320) -> None:
             d.text((4, 4), f"{cams[c].name} frame {start + t}  {run['errors_mm'][t]:.0f} mm", fill=(255, 255, 255))
             tiles.append(np.asarray(tile))
         rows.append(np.concatenate(tiles, axis=1))
-    img = Image.fromarray(np.concatenate(rows, axis=0))
+    return rows
+
+
+def overlays(run: dict, path, n_frames: int = 6, width: int = 320) -> None:
+    """A grid PNG (frames x cameras) of observed vs estimated silhouettes at ``width`` px per tile."""
+    from PIL import Image
+
+    T = len(run["estimates"])
+    picks = np.unique(np.linspace(0, T - 1, min(n_frames, T)).round().astype(int))
+    img = Image.fromarray(np.concatenate(overlay_rows(run, picks, width), axis=0))
     path = Path(path)
     tmp = path.with_name(path.stem + ".tmp.png")
     img.save(tmp)
+    os.replace(tmp, path)
+
+
+def overlay_video(run: dict, path, width: int = 320, fps: float | None = None) -> None:
+    """An MP4 of every tracked frame: observed vs estimated silhouettes, cameras side by side."""
+    import imageio.v3 as iio
+
+    rows = overlay_rows(run, np.arange(len(run["estimates"])), width)
+    path = Path(path)
+    tmp = path.with_name(path.stem + ".tmp.mp4")
+    iio.imwrite(tmp, np.stack(rows), fps=fps or 10, codec="libx264", macro_block_size=1)
     os.replace(tmp, path)
 
 
@@ -111,8 +131,9 @@ def summary_table(runs: list[dict]) -> tuple[str, str]:
     return md, f"<table><tr>{th}</tr>{tr}</table>"
 
 
-def write_report(run_dirs: list, out, overlay_frames: int = 6) -> Path:
-    """Error curves, overlays of each run and a summary (report.md, report.html) into ``out``."""
+def write_report(run_dirs: list, out, overlay_frames: int = 6, video: bool = False) -> Path:
+    """Error curves, overlays of each run and a summary (report.md, report.html) into ``out``;
+    with ``video`` also one tracking MP4 per run."""
     runs = [read_run(p) for p in run_dirs]
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -122,13 +143,18 @@ def write_report(run_dirs: list, out, overlay_frames: int = 6) -> Path:
         name = f"overlay_{Path(r['path']).name}.png"
         overlays(r, out / name, overlay_frames)
         imgs.append(name)
+        if video:
+            overlay_video(r, out / f"tracking_{Path(r['path']).name}.mp4")
+    videos = [f"tracking_{Path(r['path']).name}.mp4" for r in runs] if video else []
     md, table = summary_table(runs)
     md = "# gidrmbo report\n\n" + md + "\n" + "".join(f"![{i}]({i})\n\n" for i in imgs)
     page = ("<!doctype html><meta charset='utf-8'><title>gidrmbo report</title>"
             "<style>body{font-family:sans-serif;margin:2em}td,th{padding:4px 10px;border-bottom:1px solid #ccc}"
             "</style><h1>gidrmbo report</h1>" + table +
             "<p>Overlays: grey = observed and model, red = observed only, blue = model only.</p>" +
-            "".join(f"<p><img src='{i}' style='max-width:100%'></p>" for i in imgs))
+            "".join(f"<p><img src='{i}' style='max-width:100%'></p>" for i in imgs) +
+            "".join(f"<p>{html.escape(v)}<br><video src='{v}' controls loop style='max-width:100%'></video></p>"
+                    for v in videos))
     for name, text in (("report.md", md), ("report.html", page)):
         tmp = out / (name + ".tmp")
         tmp.write_text(text)

@@ -32,7 +32,7 @@ def demo(args) -> int:
         steps.append((f"run_{name}", ["estimate", str(out / "dataset"), "--tracker", name, "--model",
                                       str(out / "model.npz"), "--seed", str(args.seed), "--out", str(out / f"run_{name}")]))
     steps.append(("report", ["report", str(out / "run_gidrmbo")] + [str(out / f"run_{b}") for b in baselines]
-                  + ["--out", str(out / "report")]))
+                  + ["--out", str(out / "report"), "--video"]))
     for target, argv in steps:
         if (out / target).exists() and target != "report":
             print(f"demo: {out / target} exists, skipped")
