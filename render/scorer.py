@@ -1,7 +1,7 @@
 """The projection scorer: pose hypotheses (n, 40) scored against observed silhouettes, eq. 1.
 
 ``Scorer(body, cameras, resolution=(160, 120), backend="auto")`` poses the body for every
-hypothesis (linear-blend skinning with :func:`scenes.skeleton.skinning_matrices`), projects it
+hypothesis (linear-blend skinning, :func:`render.kinematics.skinning_matrices`), projects it
 into every camera at the scoring resolution (cameras at another resolution are rescaled with
 ``Camera.scaled``), and counts per view R (observed only), B (model only) and H (both) pixels,
 sampling at pixel centres. Backends behind this one interface:
@@ -18,7 +18,7 @@ import numpy as np
 
 from render import objective as _objective
 from scenes import layout
-from scenes.skeleton import skinning_matrices
+from render.kinematics import skinning_matrices
 
 BACKENDS = ("auto", "gl", "cpu", "reference")
 

@@ -26,7 +26,8 @@ from render.context import create_context, renderer_name
 from scenes import layout
 from scenes.body import BodyMesh
 from scenes.cameras import Camera
-from scenes.skeleton import J, skinning_matrices
+from render.kinematics import skinning_matrices
+from scenes.skeleton import J
 
 MAX_PASS_BYTES = 64 << 20  # read-back size of one pass (float32 per pixel)
 _LABEL_COLS = 4096

@@ -203,7 +203,7 @@ def _slots() -> tuple[np.ndarray, np.ndarray]:
     return idx, axes
 
 
-_SLOT_DOF, _SLOT_AXIS = _slots()
+SLOT_DOF, SLOT_AXIS = _slots()
 
 
 def _levels() -> list[np.ndarray]:
@@ -222,7 +222,7 @@ def local_rotations(Y: np.ndarray) -> np.ndarray:
     """Each joint's rotation relative to its parent, (n, J, 3, 3): its DOFs composed intrinsically in
     table order, R = R(d0) R(d1) R(d2)."""
     Yp = np.concatenate([Y, np.zeros((Y.shape[0], 1))], axis=1)  # column -1 = the zero padding angle
-    A = axis_angle_matrices(_SLOT_AXIS, Yp[:, _SLOT_DOF])  # (n, J, 3, 3, 3)
+    A = axis_angle_matrices(SLOT_AXIS, Yp[:, SLOT_DOF])  # (n, J, 3, 3, 3)
     return A[:, :, 0] @ A[:, :, 1] @ A[:, :, 2]
 
 

@@ -96,3 +96,18 @@ def test_head_nod_leaves_the_arms_alone():
     m, m2 = markers(y, sk)[0], markers(y2, sk)[0]
     moved = np.linalg.norm(m2 - m, axis=1) > 1e-9
     assert [layout.MARKERS[i] for i in np.flatnonzero(moved)] == ["head"]
+
+
+def test_compiled_skinning_matches_the_numpy_definition():
+    from render.kinematics import PARALLEL_FROM, skinning_matrices as compiled
+    from scenes.skeleton import skinning_matrices
+
+    for subject in ("S1", "S3"):
+        skel = Skeleton.from_subject(subject)
+        for n in (1, PARALLEL_FROM + 3):  # the serial and the parallel kernel
+            Y = random_poses(n, seed=n)
+            np.testing.assert_allclose(compiled(Y, skel), skinning_matrices(Y, skel), atol=1e-9, rtol=0)
+    with pytest.raises(ValueError, match="l_knee.flexion"):
+        y = np.zeros(40)
+        y[31] = np.nan
+        compiled(y, Skeleton.from_subject("S1"))
