@@ -50,13 +50,16 @@ def linear_search_points(X_train: np.ndarray, i_star: int, n_ls: int, cyclic: bo
     stop at its ends otherwise.
     """
     lengths = [len(X_train)] if lengths is None else [int(n) for n in lengths]
+    if not lengths or sum(lengths) != len(X_train) or min(lengths) < 1 or not 0 <= i_star < len(X_train):
+        raise ValueError(f"lengths: expected positive sequence lengths summing to {len(X_train)} training "
+                         f"latents (and 0 <= i_star < that), got {lengths} and i_star {i_star}")
     start = 0
     for n in lengths:  # the sequence that holds i*
         if i_star < start + n:
             break
         start += n
     offs = (i_star - start) + np.arange(-2, 3)
-    idx = start + (offs % n if cyclic else np.clip(offs, 0, n - 1))
+    idx = start + (offs % n if cyclic and n >= 3 else np.clip(offs, 0, n - 1))  # the GPDM closes n >= 3 only
     knots = X_train[idx]
     s = (np.arange(1, n_ls + 1) / (n_ls + 1))[:, None]
     inner = [knots[k] + s * (knots[k + 1] - knots[k]) for k in range(4)]

@@ -56,8 +56,12 @@ class _Tracker(ABC):
         return self._update()
 
     def _coast(self) -> np.ndarray:
-        """The estimate of a frame without observations: the last one (baselines have no motion model)."""
+        """The estimate of a frame without observations: the last one (subclasses predict)."""
         return self.y_.copy()
+
+    def _diffuse(self, P: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+        """The random-walk dynamics of the baselines: P + N(0, diag(sigma^2)), clipped to the limits."""
+        return layout.clip_to_limits(P + self.rng_.normal(size=P.shape) * sigma)
 
     @abstractmethod
     def _update(self) -> np.ndarray:
@@ -147,6 +151,11 @@ class ParticleFilter(_Tracker):
         super().init(y0)
         self.particles_ = np.repeat(self.y_[None], self.n_particles, axis=0)
 
+    def _coast(self) -> np.ndarray:
+        """No observation: predict only (the particles diffuse, unweighted); estimate = their mean."""
+        self.particles_ = self._diffuse(self.particles_, self.sigma)
+        return _weighted_mean(self.particles_, np.full(len(self.particles_), 1.0 / len(self.particles_)))
+
     def _update(self) -> np.ndarray:
         P = self.particles_ + self.rng_.normal(size=self.particles_.shape) * self.sigma
         P = layout.clip_to_limits(P)
@@ -155,8 +164,7 @@ class ParticleFilter(_Tracker):
         if self.estimate == "best":
             y = P[int(np.argmax(F))].copy()
         else:
-            y = W @ P
-            y[layout.YAW] = np.arctan2(W @ np.sin(P[:, layout.YAW]), W @ np.cos(P[:, layout.YAW]))
+            y = _weighted_mean(P, W)
         self.particles_ = P[self.resample(W, self.rng_)]
         self.y_ = y
         self.history_.append({"F": float(F.max()), "ess": resampling.effective_sample_size(W),
@@ -188,12 +196,14 @@ def annealing_beta(F, target: float = 0.5, beta_min: float = 0.0, beta_max: floa
 
     Deutscher & Reid's adaptive annealing rate: bisection in log β (the survival rate falls as β rises).
     Returns ``beta_min`` when the rate is already at or below ``target`` there (so a schedule built
-    from successive layers never goes down), ``beta_max`` when even that leaves more survivors
-    (e.g. all F equal). ``F`` in units of the objective (F in [-100, 0]), β in 1/F units.
+    from successive layers never goes down) or when all F are equal (no beta changes the weights),
+    ``beta_max`` when even that leaves more survivors. ``F`` in units of the objective (F in [-100, 0]), β in 1/F units.
     """
     if not 0.0 < target < 1.0:
         raise ValueError(f"target: expected a survival rate in (0, 1), got {target}")
     F = np.asarray(F, dtype=np.float64)
+    if np.ptp(F) == 0:  # every weight equal whatever beta: do not lock later layers at beta_max
+        return float(beta_min)
     if survival_rate(F, beta_min) <= target:
         return float(beta_min)
     if survival_rate(F, beta_max) > target:
@@ -289,6 +299,11 @@ class AnnealedParticleFilter(_Tracker):
         self.particles_ = np.repeat(self.y_[None], self.sizes[-1], axis=0)
         self.weights_ = np.full(self.sizes[-1], 1.0 / self.sizes[-1])
 
+    def _coast(self) -> np.ndarray:
+        """No observation: predict only (the last layer's particles diffuse with the dynamics noise)."""
+        self.particles_ = self._diffuse(self.particles_, self.sigma)
+        return _weighted_mean(self.particles_, self.weights_)
+
     def _update(self) -> np.ndarray:
         P, W = self.particles_, self.weights_
         beta, betas, ess = 0.0, [], []
@@ -374,6 +389,11 @@ class GaussianParticleFilter(_Tracker):
         super().init(y0)
         self.mu_ = self.y_.copy()
         self.cov_ = np.diag(self.floor ** 2)
+
+    def _coast(self) -> np.ndarray:
+        """No observation: predict only (the covariance grows by the dynamics noise)."""
+        self.cov_ = self.cov_ + np.diag(self.sigma ** 2)
+        return self.mu_.copy()
 
     def _update(self) -> np.ndarray:
         cov = self.cov_ + np.diag(self.sigma ** 2)

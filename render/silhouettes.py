@@ -124,13 +124,14 @@ class Renderer:
 
     def release(self) -> None:
         """Free every GL object (and the context if this renderer created it). Idempotent."""
-        if self._objects and self.ctx is not None:
+        alive = self.ctx is not None and not isinstance(self.ctx.mglo, moderngl.InvalidObject)
+        if self._objects and alive:  # a shared context released first took our objects with it
             with self.ctx:
                 for obj in reversed(self._objects):
                     obj.release()
         self._objects.clear()
         self._fbos.clear()
-        if self._own_ctx and self.ctx is not None:
+        if self._own_ctx and alive:
             self.ctx.release()
         self.ctx = None
 

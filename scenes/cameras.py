@@ -95,6 +95,8 @@ def look_at(name: str, eye, target, fov_x_deg: float = 50.0, width: int = 640, h
     """A camera at ``eye`` (mm) looking at ``target`` (mm), world z up, square pixels."""
     eye, target = np.asarray(eye, float), np.asarray(target, float)
     z = target - eye
+    if np.linalg.norm(z) < 1e-9:
+        raise ValueError(f"camera {name}: look_at needs a target away from the eye (both at {eye.tolist()})")
     z /= np.linalg.norm(z)
     x = np.cross(z, [0.0, 0.0, 1.0])
     if np.linalg.norm(x) < 1e-9:
@@ -160,8 +162,9 @@ def camera_from_dict(d: dict, where: str = "camera") -> Camera:
         if key not in d:
             raise ValueError(f"{where}: missing field '{key}'")
         v = d[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or v != int(v) or v <= 0:
-            raise ValueError(f"{where}: field '{key}' must be a positive integer (px), got {v!r}")
+        if (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v != int(v)
+                or not 0 < v <= 65536):
+            raise ValueError(f"{where}: field '{key}' must be an integer in 1..65536 (px), got {v!r}")
     width, height = int(d["width"]), int(d["height"])
     K = _field(d, "K", where, (3, 3))
     if K[0, 0] <= 0 or K[1, 1] <= 0 or K[2, 2] != 1 or np.any(K[1:, 0] != 0) or K[2, 1] != 0:

@@ -27,8 +27,10 @@ def test_annealing_beta_edge_cases():
     # never below beta_min: a beta_min already past the target is returned unchanged
     b = annealing_beta(F, 0.5)
     assert annealing_beta(F, 0.5, beta_min=3 * b) == 3 * b
-    # all F equal: no beta lowers the survival rate -> beta_max
-    assert annealing_beta(np.full(10, -20.0), 0.5, beta_max=77.0) == 77.0
+    # all F equal: no beta changes the weights -> beta_min, so later layers are not locked at beta_max
+    assert annealing_beta(np.full(10, -20.0), 0.5, beta_min=0.3, beta_max=77.0) == 0.3
+    betas = annealing_schedule([np.full(10, -20.0), F], 0.5)
+    assert betas[1] == pytest.approx(b) and betas[1] < 1e4
     with pytest.raises(ValueError, match="target"):
         annealing_beta(F, 1.0)
 

@@ -64,6 +64,8 @@ def test_json_round_trip(tmp_path):
     (lambda c: c.update(width=-3), "'width'"),
     (lambda c: c.update(height=480.5), "'height'"),
     (lambda c: c.update(dist="abc"), "field 'dist'"),
+    (lambda c: c.update(width=float("inf")), "'width'"),
+    (lambda c: c.update(width=1e300), "'width'"),
 ])
 def test_bad_camera_json_names_the_field(tmp_path, mutate, needle):
     data = json.loads(cm.cameras_to_json(cm.humaneva3()))
@@ -79,3 +81,10 @@ def test_bad_camera_json_names_the_field(tmp_path, mutate, needle):
 def test_unknown_rig():
     with pytest.raises(KeyError, match="humaneva3"):
         cm.get_rig("nope")
+
+
+def test_look_at_refuses_degenerate_views():
+    with pytest.raises(ValueError, match="not vertical"):
+        cm.look_at("top", [0, 0, 5000], [0, 0, 0])
+    with pytest.raises(ValueError, match="away from the eye"):
+        cm.look_at("here", [1, 2, 3], [1, 2, 3])

@@ -1,5 +1,6 @@
 """The manifold Boltzmann search on a synthetic manifold (no GL): it finds the truth along the ring."""
 import numpy as np
+import pytest
 
 from estimator.mbo import MBOParams, linear_search_points, mbo_search
 
@@ -65,3 +66,10 @@ def test_linear_search_stays_inside_its_sequence():
     np.testing.assert_array_equal(S[:5, 0], [29, 10, 11, 12, 13])  # wraps to the end of its own cycle
     S = linear_search_points(X, 9, 1, cyclic=False, lengths=lengths)
     np.testing.assert_array_equal(S[:5, 0], [7, 8, 9, 9, 9])
+
+
+def test_linear_search_checks_its_lengths():
+    X = np.zeros((7, 3))
+    for lengths, i in (([], 0), ([4, 2], 0), ([4, 3], 9)):
+        with pytest.raises(ValueError, match="lengths"):
+            linear_search_points(X, i, 1, lengths=lengths)

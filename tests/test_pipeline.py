@@ -104,4 +104,11 @@ def test_estimate_never_deletes_a_folder_that_is_not_a_run(workdir, capsys):
     for frames in ("0:3", "0:4"):
         assert main(["estimate", str(workdir / "ds"), "--tracker", "pf", "--frames", frames, "--out", str(run),
                      "--quiet"]) == 0
-    assert len(read_run(run)["errors_mm"]) == 4 and not (workdir / "run_twice.old").exists()
+    assert len(read_run(run)["errors_mm"]) == 4
+    assert not [p.name for p in workdir.iterdir() if p.name.startswith(".run_twice")]  # no temporaries left
+    # folders named like our temporaries are the user's: never touched
+    (workdir / "run_twice.old").mkdir()
+    (workdir / "run_twice.old" / "notes.txt").write_text("mine")
+    assert main(["estimate", str(workdir / "ds"), "--tracker", "pf", "--frames", "0:3", "--out", str(run),
+                 "--quiet"]) == 0
+    assert (workdir / "run_twice.old" / "notes.txt").read_text() == "mine"

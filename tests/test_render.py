@@ -204,3 +204,12 @@ def test_renderer_makes_its_context_current_after_other_contexts():
     assert 500 < before.sum() < 0.2 * before.size
     np.testing.assert_array_equal(after, before)
     np.testing.assert_array_equal(again, before)
+
+
+def test_release_after_the_shared_context_is_gone():
+    ctx = create_context()
+    r = Renderer(get_body("S1", coarse=True), humaneva3(64, 48), ctx=ctx)
+    ctx.release()
+    r.release()  # nothing left to free, and no error
+    with pytest.raises(RuntimeError, match="after release"):
+        r.render(np.zeros(40))

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import tempfile
 import time
 from pathlib import Path
 
@@ -81,10 +82,25 @@ def write_run(out, result: dict, settings: dict) -> Path:
     out = Path(out)
     if out.exists() and not _is_run_dir(out):
         raise FileExistsError(f"{out}: exists and is not a gidrmbo run directory; choose another --out")
-    tmp = out.with_name(out.name + ".partial")
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir(parents=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.partial-"))  # ours alone
+    os.chmod(tmp, 0o755)
+    try:
+        _fill_run(tmp, result, settings)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if out.exists():  # an earlier run of the same name: swap it out, then delete it
+        old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
+        os.replace(out, old / "run")
+        os.replace(tmp, out)
+        shutil.rmtree(old)
+    else:
+        os.replace(tmp, out)
+    return out
+
+
+def _fill_run(tmp: Path, result: dict, settings: dict) -> None:
     np.savez_compressed(tmp / "estimates.npz", estimates=result["estimates"], truth=result["truth"])
     err = result["errors_mm"]
     frames = len(err) - 1
@@ -95,16 +111,6 @@ def write_run(out, result: dict, settings: dict) -> Path:
            "evaluations_per_frame": float(np.mean(result["evaluations"][1:])) if frames else 0.0,
            "seconds": result["seconds"], "seconds_per_frame": result["seconds"] / max(frames, 1)}
     (tmp / "run.json").write_text(json.dumps(doc, indent=2))
-    if out.exists():  # an earlier run of the same name: swap it out, then delete it
-        old = out.with_name(out.name + ".old")
-        if old.exists():
-            shutil.rmtree(old)
-        os.replace(out, old)
-        os.replace(tmp, out)
-        shutil.rmtree(old)
-    else:
-        os.replace(tmp, out)
-    return out
 
 
 def _is_run_dir(path: Path) -> bool:

@@ -106,14 +106,25 @@ def overlays(run: dict, path, n_frames: int = 6, width: int = 320) -> None:
 
 
 def overlay_video(run: dict, path, width: int = 320, fps: float | None = None) -> None:
-    """An MP4 of every tracked frame: observed vs estimated silhouettes, cameras side by side."""
-    import imageio.v3 as iio
+    """An MP4 of every tracked frame at the dataset's frame rate: observed vs estimated silhouettes,
+    cameras side by side (frames padded to even sizes, as H.264 needs)."""
+    import imageio.v2 as imageio
 
-    rows = overlay_rows(run, np.arange(len(run["estimates"])), width)
+    from tools.dataset import open_dataset
+
+    fps = fps or open_dataset(run["settings"]["dataset"]).fps
     path = Path(path)
     tmp = path.with_name(path.stem + ".tmp.mp4")
-    iio.imwrite(tmp, np.stack(rows), fps=fps or 10, codec="libx264", macro_block_size=1)
-    os.replace(tmp, path)
+    try:
+        with imageio.get_writer(tmp, fps=fps, codec="libx264", macro_block_size=1, format="FFMPEG") as f:
+            for start in range(0, len(run["estimates"]), 64):  # bounded memory for long runs
+                idx = np.arange(start, min(start + 64, len(run["estimates"])))
+                for row in overlay_rows(run, idx, width):
+                    h, w = row.shape[:2]
+                    f.append_data(np.pad(row, ((0, h % 2), (0, w % 2), (0, 0))))
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def summary_table(runs: list[dict]) -> tuple[str, str]:

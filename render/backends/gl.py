@@ -50,11 +50,18 @@ class GlBackend:
         self._own_ctx = ctx is None
         self.ctx = _create_context() if ctx is None else ctx
         ctx = self.ctx
-        if ctx.version_code < 450:
-            raise RuntimeError(f"the gl scorer needs OpenGL 4.5 (compute shaders, storage buffers); this context "
-                               f"offers {ctx.version_code // 100}.{ctx.version_code % 100 // 10}; use backend='cpu'")
-        with ctx:
-            self._setup(body, cameras, near, far, max_batch, max_layer_bytes)
+        try:
+            if ctx.version_code < 450:
+                raise RuntimeError(f"the gl scorer needs OpenGL 4.5 (compute shaders, storage buffers); this "
+                                   f"context offers {ctx.version_code // 100}.{ctx.version_code % 100 // 10}; "
+                                   f"use backend='cpu'")
+            with ctx:
+                self._setup(body, cameras, near, far, max_batch, max_layer_bytes)
+        except BaseException:  # an owned context takes every object made so far with it
+            if self._own_ctx:
+                ctx.release()
+            self.ctx = None
+            raise
 
     def _setup(self, body, cameras, near, far, max_batch, max_layer_bytes):
         import moderngl
