@@ -84,7 +84,6 @@ def command_line(args) -> str:
     return shlex.join(parts)
 
 
-render_chunk = parallel.render_chunk  # kept here for existing importers
 
 
 def generate(args) -> int:
@@ -157,7 +156,7 @@ def generate(args) -> int:
             with tqdm(total=len(Y), initial=done_frames, unit="frame", desc="generate",
                       disable=args.quiet or None) as bar:
                 for a, b in pending:
-                    writer.write_chunk(a, b, render_chunk(renderer, skeleton, cameras, Y[a:b], args.depth,
+                    writer.write_chunk(a, b, parallel.render_chunk(renderer, skeleton, cameras, Y[a:b], args.depth,
                                                           args.parts))
                     bar.update(b - a)
         except KeyboardInterrupt:
