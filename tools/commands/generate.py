@@ -156,8 +156,8 @@ def generate(args) -> int:
             with tqdm(total=len(Y), initial=done_frames, unit="frame", desc="generate",
                       disable=args.quiet or None) as bar:
                 for a, b in pending:
-                    writer.write_chunk(a, b, parallel.render_chunk(renderer, skeleton, cameras, Y[a:b], args.depth,
-                                                          args.parts))
+                    arrays = parallel.render_chunk(renderer, skeleton, cameras, Y[a:b], args.depth, args.parts)
+                    writer.write_chunk(a, b, arrays)
                     bar.update(b - a)
         except KeyboardInterrupt:
             return _interrupted(out)
