@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from scenes.jsonio import read_json
+
 
 @dataclass(frozen=True)
 class Camera:
@@ -200,12 +202,7 @@ def save_cameras(cameras: list[Camera], path) -> None:
 
 def load_cameras(path) -> list[Camera]:
     path = Path(path)
-    try:
-        data = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise FileNotFoundError(f"{path}: no such camera file") from None
-    except json.JSONDecodeError as e:
-        raise ValueError(f"{path}: not valid JSON ({e.msg} at line {e.lineno})") from None
+    data = read_json(path, "no such camera file")
     items = data.get("cameras") if isinstance(data, dict) else data
     if not isinstance(items, list) or not items:
         raise ValueError(f"{path}: field 'cameras' must be a non-empty list of camera objects")

@@ -34,6 +34,7 @@ import numpy as np
 
 from scenes import layout
 from scenes.cameras import Camera, cameras_to_json, load_cameras
+from scenes.jsonio import read_json
 
 FORMAT = "gidrmbo-dataset"
 FORMAT_VERSION = 1
@@ -308,12 +309,7 @@ def open_dataset(path) -> Dataset:
             if partial_path(path).exists() else ""
         raise FileNotFoundError(f"{path}: no such dataset directory{hint}")
     mpath = path / "metadata.json"
-    try:
-        meta = json.loads(mpath.read_text())
-    except FileNotFoundError:
-        raise FileNotFoundError(f"{mpath}: missing (not a gidrmbo dataset)") from None
-    except json.JSONDecodeError as e:
-        raise ValueError(f"{mpath}: not valid JSON ({e.msg} at line {e.lineno})") from None
+    meta = read_json(mpath, "missing (not a gidrmbo dataset)")
     if not isinstance(meta, dict):
         raise ValueError(f"{mpath}: expected a JSON object")
     for key, typ in _REQUIRED_META.items():

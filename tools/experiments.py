@@ -22,6 +22,7 @@ from estimator.mbo import MBOParams
 from estimator.trackers import AnnealedParticleFilter, GaussianParticleFilter, GIDRMBOTracker, ParticleFilter, layer_sizes
 from scenes import body as body_mod
 from scenes import layout
+from scenes.jsonio import read_json
 from scenes.skeleton import Skeleton, markers
 from tools import __version__
 from tools.dataset import open_dataset
@@ -123,12 +124,7 @@ def _is_run_dir(path: Path) -> bool:
 def read_run(path) -> dict:
     path = Path(path)
     f = path / "run.json"
-    try:
-        doc = json.loads(f.read_text())
-    except FileNotFoundError:
-        raise FileNotFoundError(f"{f}: missing (not a gidrmbo run directory)") from None
-    except json.JSONDecodeError as e:
-        raise ValueError(f"{f}: not valid JSON ({e.msg} at line {e.lineno})") from None
+    doc = read_json(f, "missing (not a gidrmbo run directory)")
     if doc.get("format") != "gidrmbo-run":
         raise ValueError(f"{f}: field 'format' must be 'gidrmbo-run'")
     with np.load(path / "estimates.npz", allow_pickle=False) as z:
