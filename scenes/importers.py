@@ -286,10 +286,25 @@ def loop_take(take: SourceTake, cycles: int) -> SourceTake:
 @dataclass(frozen=True)
 class Drive:
     """How one project joint follows the source: ``source`` joint's orientation, optionally with the
-    project bone laid along the source points ``aim = (from, to)``."""
+    project bone laid along the source points ``aim = (from, to)``.
 
-    source: str
-    aim: tuple[str, str] | None = None
+    Any of the three names may instead be a tuple of candidate names (skeleton releases name the
+    same joint differently): the first one the file has wins (for ``to``: the first at a non-zero
+    rest distance from ``from``). A BVH file that has none of the ``to`` candidates still loads:
+    ``to`` falls back to ``from``'s own End Site, else to a point that continues the bone leading
+    into ``from`` (see :func:`resolve_joint_map`)."""
+
+    source: str | tuple[str, ...]
+    aim: tuple[str | tuple[str, ...], str | tuple[str, ...]] | None = None
+
+
+def _cands(name) -> tuple[str, ...]:
+    return (name,) if isinstance(name, str) else tuple(name)
+
+
+def _show(name) -> str:
+    """A joint name or candidate tuple as text: ``A`` or ``A|B|C``."""
+    return "|".join(_cands(name))
 
 
 # ------------------------------------------------------------------------------------------------
@@ -501,6 +516,13 @@ def bvh_local(bvh: BvhFile) -> tuple[np.ndarray, np.ndarray]:
     return R, tr
 
 
+def _cmu_hand_aim(s: str, S: str) -> tuple[str, ...]:
+    """Where a CMU hand bone points, first present wins (thumbs, e.g. LThumb / LeftHandThumb1, are not
+    used: they branch off the hand at an angle)."""
+    return (f"{s.upper()}Fingers", f"{S}HandIndex1", f"{S}HandMiddle1", f"{S}Fingers", f"{S}FingerBase_end",
+            f"{S}HandIndex1_end")
+
+
 def _cmu_map() -> dict[str, Drive]:
     m = {"pelvis": Drive("Hips"), "torso": Drive("Spine1", ("Spine", "Neck")),
          "neck": Drive("Head", ("Neck", "Head"))}
@@ -509,7 +531,10 @@ def _cmu_map() -> dict[str, Drive]:
             f"{s}_clavicle": Drive(f"{S}Shoulder"),
             f"{s}_shoulder": Drive(f"{S}Arm", (f"{S}Arm", f"{S}ForeArm")),
             f"{s}_elbow": Drive(f"{S}ForeArm", (f"{S}ForeArm", f"{S}Hand")),
-            f"{s}_wrist": Drive(f"{S}Hand", (f"{S}Hand", f"{s.upper()}Fingers")),
+            # the hand's child differs between the cgspeed releases (LFingers in the first one,
+            # LeftHandIndex1 in the later ones, both under a zero-length LeftFingerBase); with none of
+            # them the hand's End Site or the forearm's direction is used (resolve_joint_map)
+            f"{s}_wrist": Drive(f"{S}Hand", (f"{S}Hand", _cmu_hand_aim(s, S))),
             f"{s}_hip": Drive(f"{S}UpLeg", (f"{S}UpLeg", f"{S}Leg")),
             f"{s}_knee": Drive(f"{S}Leg", (f"{S}Leg", f"{S}Foot")),
             f"{s}_ankle": Drive(f"{S}Foot"),
@@ -532,39 +557,118 @@ def _biovision_map() -> dict[str, Drive]:
     return m
 
 
-# name -> joint map; load_bvh picks the first whose source joints all exist. Extend with your own.
+# name -> joint map; load_bvh picks the first that resolves on the file (resolve_joint_map: candidate
+# names, first present wins; a missing aim end falls back). Extend with your own.
 BVH_JOINT_MAPS: dict[str, dict[str, Drive]] = {"cmu": _cmu_map(), "biovision": _biovision_map()}
 # file length unit -> mm; "cmu" = the CMU ASF length unit (1/0.45 inch) used by the cgspeed BVH set
 BVH_UNITS: dict[str, float] = {"mm": 1.0, "cm": 10.0, "m": 1000.0, "inch": 25.4, "cmu": 25.4 / 0.45}
 
 
-def _map_joints(jmap: dict[str, Drive]) -> set[str]:
-    out = set()
-    for d in jmap.values():
-        out.add(d.source)
-        out.update(d.aim or ())
+_EXTENDED = "+extended"  # suffix of a synthetic aim point (see resolve_joint_map)
+
+
+@dataclass
+class ResolvedMap:
+    """A joint map with one source joint name per field, for one skeleton."""
+
+    drives: dict[str, Drive]  # project joint -> Drive with plain names (only the resolvable ones)
+    missing: list[str]  # what the skeleton lacks, one entry per unresolvable name (candidates as A|B)
+    fallbacks: dict[str, str]  # project joint -> how its aim end was replaced
+    extra: dict[str, tuple[str, np.ndarray]]  # synthetic aim points: name -> (parent joint, rest offset)
+
+
+def resolve_joint_map(jmap: dict[str, Drive], names, parents, rest: np.ndarray,
+                      extend: bool = True) -> ResolvedMap:
+    """Resolve candidate names against a skeleton (``names``, ``parents``, rest positions ``rest``).
+
+    ``source`` and ``aim[0]``: the first candidate the skeleton has. ``aim[1]`` (only a direction,
+    never a joint the project follows): the first candidate at a non-zero rest distance from
+    ``aim[0]``; else ``aim[0]``'s End Site (``<aim[0]>_end``, a child of it); else, with ``extend``,
+    a synthetic point rigid with ``aim[0]`` that continues the bone leading into it (for a hand:
+    the forearm's direction, turned by the hand's own rotation) -- named ``<aim[0]>+extended``, to be
+    added to the skeleton by the caller (``extra``).
+    """
+    names = list(names)
+    have: dict[str, int] = {}
+    for i, n in enumerate(names):
+        have.setdefault(n, i)
+    rest = np.asarray(rest, dtype=np.float64)
+
+    def far(a: int, b: int) -> bool:
+        return bool(np.linalg.norm(rest[b] - rest[a]) > 1e-9)
+
+    out = ResolvedMap({}, [], {}, {})
+
+    def first(c) -> str | None:
+        for n in _cands(c):
+            if n in have:
+                return n
+        if _show(c) not in out.missing:
+            out.missing.append(_show(c))
+        return None
+
+    for pj, d in jmap.items():
+        src = first(d.source)
+        aim = None
+        if d.aim is not None:
+            a, b = first(d.aim[0]), None
+            if a is not None:
+                ia = have[a]
+                b = next((n for n in _cands(d.aim[1]) if n in have and far(ia, have[n])), None)
+                if b is None:
+                    end = f"{a}_end"
+                    if end in have and parents[have[end]] == ia and far(ia, have[end]):
+                        b = end
+                        out.fallbacks[pj] = f"{a}'s End Site (none of {_show(d.aim[1])})"
+                    elif extend:
+                        k = parents[ia]
+                        while k >= 0 and not far(k, ia):
+                            k = parents[k]
+                        if k >= 0:
+                            b = a + _EXTENDED
+                            out.extra[b] = (a, rest[ia] - rest[k])
+                            out.fallbacks[pj] = (f"the {names[k]}->{a} direction carried by {a} "
+                                                 f"(none of {_show(d.aim[1])}, no End Site)")
+                if b is None:
+                    what = f"{_show(d.aim[1])} (or an End Site of {a})"
+                    if what not in out.missing:
+                        out.missing.append(what)
+            aim = (a, b)
+        if src is not None and (aim is None or None not in aim):
+            out.drives[pj] = Drive(src, aim)
     return out
 
 
-def _pick_map(names: list[str], joint_map, where: str) -> tuple[str, dict[str, Drive]]:
+def _pick_map(names: list[str], joint_map, where: str, parents, rest) -> tuple[str, ResolvedMap]:
+    """The joint map (its name and its resolution) for a skeleton; ValueError (one line) otherwise."""
     if isinstance(joint_map, dict):
-        missing = sorted(_map_joints(joint_map) - set(names))
-        if missing:
-            raise ValueError(f"{where}: joint map names joints the file lacks: {', '.join(missing)}")
-        return "custom", joint_map
+        r = resolve_joint_map(joint_map, names, parents, rest)
+        if r.missing:
+            raise ValueError(f"{where}: joint map names joints the file lacks: {', '.join(r.missing)}")
+        return "custom", r
     if joint_map is not None:
         if joint_map not in BVH_JOINT_MAPS:
             raise ValueError(f"{where}: unknown joint map {joint_map!r}; expected one of {', '.join(BVH_JOINT_MAPS)}")
-        return joint_map, _pick_map(names, BVH_JOINT_MAPS[joint_map], where)[1]
+        r = resolve_joint_map(BVH_JOINT_MAPS[joint_map], names, parents, rest)
+        if r.missing:
+            raise ValueError(f"{where}: joint map {joint_map!r} names joints the file lacks: {', '.join(r.missing)}")
+        return joint_map, r
+    lacks = []
     for k, m in BVH_JOINT_MAPS.items():
-        if _map_joints(m) <= set(names):
-            return k, m
-    raise ValueError(f"{where}: no joint map fits this skeleton (joints: {', '.join(names[:12])}...); "
-                     f"known maps: {', '.join(BVH_JOINT_MAPS)} -- pass joint_map={{project joint: Drive(...)}}")
+        r = resolve_joint_map(m, names, parents, rest)
+        if not r.missing:
+            return k, r
+        lacks.append(f"{k} lacks {', '.join(r.missing)}")
+    raise ValueError(f"{where}: no joint map fits this skeleton ({'; '.join(lacks)}; file joints: "
+                     f"{', '.join(names[:12])}{', ...' if len(names) > 12 else ''}) "
+                     f"-- pass joint_map={{project joint: Drive(...)}}")
 
 
 def read_bvh(path, joint_map=None, units: str = "auto", up: str = "y") -> tuple[SourceTake, dict[str, Drive]]:
-    """Parse a BVH file into a :class:`SourceTake` in the project's axes and mm, and its joint map.
+    """Parse a BVH file into a :class:`SourceTake` in the project's axes and mm, and its joint map
+    resolved for this file (one joint name per field; see :func:`resolve_joint_map`; synthetic aim
+    points it needs are added to the take as channel-less joints, and ``meta["aim_fallbacks"]`` says
+    which project joints use one).
 
     ``up``: the file's up axis (BVH convention: y). The file's left axis is taken from its hips
     (left hip minus right hip, snapped to an axis); forward = left x up. ``units``: one of
@@ -578,11 +682,21 @@ def read_bvh(path, joint_map=None, units: str = "auto", up: str = "y") -> tuple[
     bvh = parse_bvh(text, where=str(path))
     if sum(p < 0 for p in bvh.parents) != 1:
         raise ValueError(f"{path}: expected exactly one ROOT joint")
-    mname, jmap = _pick_map(bvh.names, joint_map, str(path))
-    Rf, trf = bvh_local(bvh)
     rest = np.zeros((len(bvh.names), 3))
     for j, p in enumerate(bvh.parents):
         rest[j] = bvh.offsets[j] + (rest[p] if p >= 0 else 0.0)
+    mname, res = _pick_map(bvh.names, joint_map, str(path), bvh.parents, rest)
+    jmap = res.drives
+    if res.extra:  # synthetic aim points: channel-less children, like End Sites
+        names, parents, offs, chans = list(bvh.names), list(bvh.parents), [bvh.offsets], list(bvh.channels)
+        for n, (par, off) in res.extra.items():
+            names.append(n)
+            parents.append(names.index(par))
+            offs.append(np.asarray(off)[None])
+            chans.append([])
+        bvh = BvhFile(names, parents, np.concatenate(offs), chans, bvh.frames, bvh.frame_time)
+        rest = np.vstack([rest] + [rest[bvh.names.index(par)] + off for par, off in res.extra.values()])
+    Rf, trf = bvh_local(bvh)
     if up not in ("x", "y", "z"):
         raise ValueError(f"{path}: up must be 'x', 'y' or 'z', got {up!r}")
     u = np.zeros(3)
@@ -615,7 +729,7 @@ def read_bvh(path, joint_map=None, units: str = "auto", up: str = "y") -> tuple[
     take = SourceTake(path.name, tuple(bvh.names), tuple(bvh.parents), offsets, matrix_to_quat(Lp),
                       (trf[:, root] * mm) @ C.T, np.arange(T) * bvh.frame_time,
                       {"format": "bvh", "joint_map": mname, "units": units, "up": up, "loop": "none",
-                       "axes_to_project": C.tolist()})
+                       "axes_to_project": C.tolist(), **({"aim_fallbacks": res.fallbacks} if res.fallbacks else {})})
     return take, jmap
 
 
@@ -627,6 +741,11 @@ def retarget(take: SourceTake, joint_map: dict[str, Drive], subject="S1", floor:
     """Poses (T, 40) driving ``subject``'s skeleton from the source take, and a dict of facts
     (scale, floor shift). See the module docstring for the method."""
     skel = Skeleton.from_subject(get_subject(subject) if isinstance(subject, str) else subject)
+    if any(not isinstance(n, str) for d in joint_map.values() for n in (d.source, *(d.aim or ()))):
+        r = resolve_joint_map(joint_map, take.joints, take.parents, take.rest_positions(), extend=False)
+        if r.missing:
+            raise KeyError(f"{take.name}: source skeleton has none of {'; '.join(r.missing)}")
+        joint_map = r.drives
     G, P = take.fk()
     T = G.shape[0]
     rest_src = take.rest_positions()
@@ -742,11 +861,11 @@ def _dof_sources(joint_map: dict[str, Drive], fmt: str) -> dict[str, str]:
         if drv is None:
             out[d.name] = "zero: the source has no such joint"
         elif d.joint in _HINGES and drv.aim:
-            out[d.name] = f"angle between the source bones at {drv.aim[0]} (in the hinge plane)"
+            out[d.name] = f"angle between the source bones at {_show(drv.aim[0])} (in the hinge plane)"
         else:
-            how = f"{drv.source} orientation"
+            how = f"{_show(drv.source)} orientation"
             if drv.aim:
-                how += f", bone laid along {drv.aim[0]}->{drv.aim[1]}"
+                how += f", bone laid along {_show(drv.aim[0])}->{_show(drv.aim[1])}"
             if d.joint in ("l_ankle", "r_ankle") and fmt in ("deepmimic", "bvh"):
                 how += " (toe-in/out about the foot's vertical dropped)"
             if d.joint in ("l_wrist", "r_wrist"):
@@ -767,14 +886,13 @@ DOF_SOURCES: dict[str, dict[str, str]] = {
 # ------------------------------------------------------------------------------------------------
 # public loaders
 
-def _finish(take: SourceTake, jmap, fps, subject, floor, fmt_key) -> Motion:
+def _finish(take: SourceTake, jmap, fps, subject, floor, sources: dict[str, str]) -> Motion:
     src_fps = take.fps
     if fps is not None:
         take = take.resample(fps)
     Y, facts = retarget(take, jmap, subject, floor)
     name = subject if isinstance(subject, str) else subject.name
-    meta = dict(take.meta, source_fps=float(src_fps), **facts, dof_sources=DOF_SOURCES.get(fmt_key)
-                or _dof_sources(jmap, take.meta.get("format", "")), attribution=_attribution(take))
+    meta = dict(take.meta, source_fps=float(src_fps), **facts, dof_sources=sources, attribution=_attribution(take))
     return Motion(Y, fps if fps is not None else src_fps, name, take.name, meta)
 
 
@@ -795,16 +913,16 @@ def load_deepmimic(path, fps: float | None = None, subject="S1", floor: str | No
     Wrists and clavicles stay zero (the DeepMimic humanoid has no such joints); ankles lose their
     toe-in/out rotation; everything else is exact (see ``meta['dof_sources']``).
     """
-    return _finish(read_deepmimic(path), DEEPMIMIC_MAP, fps, subject, floor, "deepmimic")
+    return _finish(read_deepmimic(path), DEEPMIMIC_MAP, fps, subject, floor, DOF_SOURCES["deepmimic"])
 
 
 def load_bvh(path, fps: float | None = None, subject="S1", joint_map=None, units: str = "auto",
              up: str = "y", floor: str | None = "auto") -> Motion:
     """A BVH take as a Motion for ``subject``. ``joint_map``: a name in :data:`BVH_JOINT_MAPS`, a dict
-    ``{project joint: Drive}``, or None to pick the first map whose joints the file has."""
+    ``{project joint: Drive}``, or None to pick the first map whose joints the file has (candidate
+    names resolved per file; ``meta["dof_sources"]`` names the joints actually used)."""
     take, jmap = read_bvh(path, joint_map, units, up)
-    key = f"bvh-{take.meta['joint_map']}"
-    return _finish(take, jmap, fps, subject, floor, key)
+    return _finish(take, jmap, fps, subject, floor, _dof_sources(jmap, "bvh"))
 
 
 def sniff_format(path) -> str:
@@ -911,6 +1029,6 @@ def format_stats(st: dict) -> str:
 
 
 __all__ = ["SourceTake", "Drive", "DEEPMIMIC_MAP", "BVH_JOINT_MAPS", "BVH_UNITS", "DOF_SOURCES",
-           "read_deepmimic", "read_bvh", "loop_take", "parse_bvh", "bvh_local", "retarget", "load_deepmimic", "load_bvh",
+           "ResolvedMap", "resolve_joint_map", "read_deepmimic", "read_bvh", "loop_take", "parse_bvh", "bvh_local", "retarget", "load_deepmimic", "load_bvh",
            "load_motion", "sniff_format", "gait_stats", "format_stats", "quat_to_matrix", "matrix_to_quat",
            "slerp", "shortest_arc", "decompose"]
