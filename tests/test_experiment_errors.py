@@ -1,0 +1,117 @@
+"""`gidrmbo experiment errors` (Experiment A): the budget helper, argument errors, and a --quick run that
+writes consistent outputs and resumes without recomputing."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from scenes.assets import shared_data_dir
+from tools import experiment_errors as xe
+from tools.cli import main
+
+SHARED = shared_data_dir()
+needs_dm = pytest.mark.skipif(SHARED is None or not (SHARED / "motions" / "deepmimic").is_dir(),
+                              reason="shared DeepMimic clips absent (set GIDRMBO_SHARED_DATA or ../shared/data)")
+
+
+@pytest.mark.parametrize("target", [15, 16, 50, 100, 149, 200, 500, 1000, 2000])
+def test_gidrmbo_params_meet_every_budget_exactly(target):
+    p, h, exact = xe.gidrmbo_params_for_budget(target)
+    assert exact == target == xe.gidrmbo_budget(p, h)
+    assert p.n_lns >= 1 and p.rounds >= 1 and h >= 0
+
+
+def test_gidrmbo_params_at_the_default_budget_are_the_defaults():
+    from estimator.mbo import MBOParams
+
+    B = xe.default_budget()
+    p, h, exact = xe.gidrmbo_params_for_budget(B)
+    assert exact == B
+    if B == 149:  # the documented defaults: n_ls 3, 16 samples x 3 rounds, h_bar 16
+        assert (p, h) == (MBOParams(), 16)
+
+
+def test_gidrmbo_budget_below_the_minimum_is_refused():
+    with pytest.raises(ValueError, match="--budgets"):
+        xe.gidrmbo_params_for_budget(xe.MIN_GIDRMBO_BUDGET - 1)
+
+
+@pytest.mark.parametrize("argv, option", [
+    (["--seeds", "0,x"], "--seeds"),
+    (["--seeds", "-1"], "--seeds"),
+    (["--trials", "walk-9"], "--trials"),
+    (["--bodies", "S7"], "--bodies"),
+    (["--trackers", "kalman"], "--trackers"),
+    (["--budgets", "5,100"], "--budgets"),
+    (["--frames", "0"], "--frames"),
+    (["--resolution", "big"], "--resolution"),
+    (["--data-resolution", "0x0"], "--data-resolution"),
+    (["--workers", "0"], "--workers"),
+    (["--trials", "jog-1", "--budgets", "50"], "--budgets"),  # the sweep's walk-1 is not among the trials
+])
+def test_bad_arguments_give_one_line_errors_naming_the_option(tmp_path, capsys, argv, option):
+    rc = main(["experiment", "errors", "--out", str(tmp_path / "x"), "--quick", "--quiet"] + argv)
+    err = capsys.readouterr().err.strip()
+    assert rc == 2
+    assert len(err.splitlines()) == 1 and option in err, err
+
+
+def test_experiment_group_without_subcommand_prints_help(capsys):
+    assert main(["experiment"]) == 1
+    assert "errors" in capsys.readouterr().out
+
+
+@needs_dm
+@pytest.mark.slow
+def test_quick_run_writes_consistent_outputs_and_resumes(tmp_path, capsys):
+    out = tmp_path / "exp"
+    assert main(["experiment", "errors", "--quick", "--out", str(out), "--json"]) == 0
+    printed = json.loads(capsys.readouterr().out)  # stdout is the table as JSON, nothing else
+    for name in ("table.md", "results.json", "report.md", "report.html", "summary.png", "budget.png",
+                 "errors_walk-1.png", "errors_jog-1.png", "worst.png"):
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    res = json.loads((out / "results.json").read_text())
+    trackers = xe.available_trackers()
+    assert res["settings"]["trackers"] == list(trackers)
+    rows = res["rows"]
+    assert printed == xe.table_json(res)
+    assert {(r["trial"], r["tracker"]) for r in rows} == {(t, k) for t in ("walk-1", "jog-1") for k in trackers}
+    B = xe.default_budget()
+    for r in rows:
+        assert r["truth_body"] == r["scorer_body"] == "S1"
+        assert r["frames_total"] == 10 and r["seeds"] == [0]
+        assert r["evaluations_per_frame"] == B  # equal budget
+        for k in ("mean_mm", "std_mm", "max_mm", "mirror_mean_mm"):
+            assert np.isfinite(r[k]) and r[k] >= 0, (k, r)
+        assert 0 < r["mean_mm"] <= r["max_mm"]
+        assert 0 <= r["frames_over_150"] <= r["frames_total"] and 0 <= r["swapped_frames"] <= r["frames_total"]
+        for p in r["runs"]:
+            doc = json.loads((Path(p) / "run.json").read_text())
+            e = np.asarray(doc["errors_mm"])
+            assert len(e) == 11 and e[0] < 1e-6 and np.isfinite(e).all() and (e[1:] > 0).all()
+            assert abs(e[1:].mean() - r["mean_mm"]) < 1e-9
+    # the budget sweep: every tracker at 50 and 100 (and the equal budget) on walk-1 S1, measured exactly
+    br = res["budget_rows"]
+    assert {(r["tracker"], r["budget"]) for r in br} >= {(k, b) for k in trackers for b in (50, 100)}
+    for r in br:
+        assert r["evaluations_per_frame"] == r["budget"]
+    table = (out / "table.md").read_text()
+    for k in trackers:
+        assert f"| {k} |" in table
+    # a rerun resumes: no run is recomputed, no run.json touched, the same table
+    runs = sorted(out.glob("runs/**/run.json"))
+    assert len(runs) == res["timing_s"]["runs_computed"] > 0
+    mtimes = [p.stat().st_mtime_ns for p in runs]
+    models = sorted(out.glob("models/*.npz"))
+    model_mtimes = [p.stat().st_mtime_ns for p in models]
+    data_mtimes = [p.stat().st_mtime_ns for p in out.glob("data/*/metadata.json")]
+    assert main(["experiment", "errors", "--quick", "--out", str(out), "--quiet"]) == 0
+    res2 = json.loads((out / "results.json").read_text())
+    assert res2["timing_s"]["runs_computed"] == 0 and res2["timing_s"]["runs_skipped"] == len(runs)
+    assert [p.stat().st_mtime_ns for p in runs] == mtimes
+    assert [p.stat().st_mtime_ns for p in models] == model_mtimes
+    assert [p.stat().st_mtime_ns for p in out.glob("data/*/metadata.json")] == data_mtimes
+    assert xe.table_json(res2) == xe.table_json(res)

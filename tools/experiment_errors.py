@@ -1,0 +1,999 @@
+"""Experiment A of the paper (Fig. 5) on the real trials: per-frame 15-marker errors of GIDRMBO and of the
+particle-filter baselines at an equal evaluation budget.
+
+    from tools.experiment_errors import Settings, run_experiment
+    results = run_experiment(Settings(out="runs/expA"))          # the full default setting
+    results = run_experiment(Settings.quick_settings("runs/expA-quick"))  # a reduced one, under a minute
+
+What it does, and where it keeps it (everything under ``out``; a rerun skips what exists):
+
+- ``models/{walk,jog}.npz`` (+ ``.json``: how it was trained): the walking model for walk-*, the jogging
+  model for jog-* (:func:`train_model`, from ``tools.training`` when that module exists);
+- ``data/{trial}_{body}_{n}f_{W}x{H}_{fps}fps/``: each trial rendered for each truth body with the
+  humaneva3 rig by ``gidrmbo generate`` itself (the trials are registered scenes), frame 0 plus the
+  tracked frames;
+- ``runs/{data}/{scorer}-{w}x{h}/{tracker}_b{budget}[_{params}]_s{seed}/``: one run directory per
+  (trial, truth body, scorer body, tracker, budget, seed), written by :func:`tools.experiments.write_run`
+  (atomic); a run whose ``run.json`` holds the same identity (``settings.key``) is not recomputed;
+- ``results.json``, ``table.md``, ``errors_{trial}.png``, ``budget.png``, ``summary.png``,
+  ``worst.png``, ``report.md`` and ``report.html`` (each written to a temporary name, then renamed).
+
+Errors are the HumanEva ones (mean over 15 markers, mm) of frames 1.. (frame 0 comes from the truth, as
+in the paper). Each row also gives the error against the left/right-mirrored truth
+(``scenes.layout.mirror`` of the true poses), the frames where the estimate is closer to the mirrored
+truth than to the truth ("swapped") and the frames above :data:`BAD_MM`.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import html
+import inspect
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+TRIALS = ("walk-1", "walk-2", "walk-3", "jog-1", "jog-2")
+BODIES = ("S1", "S2", "S3", "MH")
+BASE_TRACKERS = ("gidrmbo", "pf", "apf", "gpf")
+CV_TRACKERS = ("pf-cv", "apf-cv", "gpf-cv")
+BUDGETS = (50, 100, 200, 500, 1000, 2000)
+SCORER_CHOICES = ("s1", "matching", "both")
+BAD_MM = 150.0  # a frame above this error counts as lost
+MIN_GIDRMBO_BUDGET = 15  # n_ls 0, one round of one sample, no fine-tuning
+COLOURS = {"gidrmbo": "#d62728", "pf": "#1f77b4", "apf": "#2ca02c", "gpf": "#9467bd",
+           "pf-cv": "#17becf", "apf-cv": "#bcbd22", "gpf-cv": "#8c564b"}
+
+
+# --- settings -----------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Settings:
+    """What to run. ``frames`` tracked frames after frame 0 (fewer where a trial's window is shorter);
+    ``resolution`` is the scorer's, ``data_resolution`` the rendered datasets'; ``budgets`` the
+    evaluations per frame of the budget sweep on ``budget_case`` (empty: no sweep)."""
+
+    out: str
+    trials: tuple = TRIALS
+    bodies: tuple = BODIES
+    scorer_body: str = "both"
+    trackers: tuple | None = None  # None: every available tracker (the cv variants where present)
+    seeds: tuple = (0, 1, 2)
+    frames: int = 50
+    fps: float = 30.0
+    data_resolution: tuple = (640, 480)
+    resolution: tuple = (160, 120)
+    backend: str = "auto"
+    budgets: tuple = BUDGETS
+    budget_case: tuple = ("walk-1", "S1")
+    workers: int = 1
+    progress: bool = True
+    quick: bool = False
+    model_opts: dict = field(default_factory=dict)  # extra train_model arguments (e.g. max_frames, max_iter)
+
+    @classmethod
+    def quick_settings(cls, out, **kw) -> "Settings":
+        """The reduced setting of ``--quick``: walk-1 and jog-1, S1 only, 10 frames, 1 seed, 2 budgets,
+        160x120 data scored at 80x60, models trained on at most 200 frames with 100 GPDM iterations."""
+        base = dict(out=str(out), trials=("walk-1", "jog-1"), bodies=("S1",), scorer_body="s1", seeds=(0,),
+                    frames=10, data_resolution=(160, 120), resolution=(80, 60), budgets=(50, 100), quick=True,
+                    model_opts={"max_frames": 200, "max_iter": 100})
+        base.update(kw)
+        return cls(**base)
+
+
+def cv_available() -> bool:
+    """True when every baseline constructor takes ``motion`` ("rw" or "cv")."""
+    from estimator.trackers import AnnealedParticleFilter, GaussianParticleFilter, ParticleFilter
+
+    return all("motion" in inspect.signature(c.__init__).parameters
+               for c in (ParticleFilter, AnnealedParticleFilter, GaussianParticleFilter))
+
+
+def available_trackers() -> tuple:
+    return BASE_TRACKERS + (CV_TRACKERS if cv_available() else ())
+
+
+def _split(text: str, option: str) -> list[str]:
+    items = [s.strip() for s in str(text).split(",") if s.strip()]
+    if not items:
+        raise ValueError(f"{option}: expected a comma-separated list, got {text!r}")
+    if len(set(items)) != len(items):
+        raise ValueError(f"{option}: repeated entries in {text!r}")
+    return items
+
+
+def parse_choices(text: str, choices, option: str, case=str) -> tuple:
+    """'a,b' -> ('a', 'b'), each one of ``choices`` (``case`` maps the spelling, e.g. str.upper)."""
+    out = []
+    for item in _split(text, option):
+        v = case(item)
+        if v not in choices:
+            raise ValueError(f"{option}: unknown entry {item!r}; expected some of {', '.join(choices)}")
+        out.append(v)
+    return tuple(out)
+
+
+def parse_ints(text: str, option: str, minimum: int = 0) -> tuple:
+    """'0,1,2' -> (0, 1, 2), each an integer >= ``minimum``."""
+    out = []
+    for item in _split(text, option):
+        try:
+            v = int(item)
+        except ValueError:
+            raise ValueError(f"{option}: expected integers, got {item!r}") from None
+        if v < minimum:
+            raise ValueError(f"{option}: expected integers >= {minimum}, got {v}")
+        out.append(v)
+    return tuple(out)
+
+
+def validate(s: Settings) -> Settings:
+    """Check every field; a bad one raises ValueError naming its command-line option."""
+    if not s.trials:
+        raise ValueError("--trials: expected at least one trial")
+    for t in s.trials:
+        if t not in TRIALS:
+            raise ValueError(f"--trials: unknown trial {t!r}; expected some of {', '.join(TRIALS)}")
+    for b in s.bodies:
+        if b not in BODIES:
+            raise ValueError(f"--bodies: unknown body {b!r}; expected some of {', '.join(BODIES)}")
+    if not s.bodies:
+        raise ValueError("--bodies: expected at least one body")
+    if s.scorer_body not in SCORER_CHOICES:
+        raise ValueError(f"--scorer-body: expected one of {', '.join(SCORER_CHOICES)}, got {s.scorer_body!r}")
+    avail = available_trackers()
+    for t in s.trackers or ():
+        if t not in avail:
+            hint = " (the -cv variants need the baselines' motion option)" if t in CV_TRACKERS else ""
+            raise ValueError(f"--trackers: unknown tracker {t!r}; expected some of {', '.join(avail)}{hint}")
+    if s.trackers is not None and not s.trackers:
+        raise ValueError("--trackers: expected at least one tracker")
+    if not s.seeds or any(int(x) < 0 for x in s.seeds):
+        raise ValueError(f"--seeds: expected one or more non-negative integers, got {s.seeds}")
+    if int(s.frames) < 1:
+        raise ValueError(f"--frames: expected at least 1 tracked frame, got {s.frames}")
+    if not (np.isfinite(s.fps) and s.fps > 0):
+        raise ValueError(f"--fps: expected a positive frame rate, got {s.fps}")
+    for opt, res in (("--resolution", s.resolution), ("--data-resolution", s.data_resolution)):
+        if len(res) != 2 or min(res) < 1:
+            raise ValueError(f"{opt}: expected WIDTHxHEIGHT in px, got {res}")
+    for b in s.budgets:
+        if int(b) < MIN_GIDRMBO_BUDGET:
+            raise ValueError(f"--budgets: expected budgets of at least {MIN_GIDRMBO_BUDGET} evaluations per "
+                             f"frame (GIDRMBO's smallest), got {b}")
+    if s.budgets and tuple(s.budget_case) not in {(t, b) for t in s.trials for b in s.bodies}:
+        raise ValueError(f"--budgets: the budget sweep runs on {s.budget_case[0]} {s.budget_case[1]}, which is "
+                         f"not among --trials/--bodies (or give --budgets none)")
+    if int(s.workers) < 1:
+        raise ValueError(f"--workers: expected a positive number of worker processes, got {s.workers}")
+    from render.scorer import BACKENDS
+
+    if s.backend not in BACKENDS:
+        raise ValueError(f"--backend: expected one of {', '.join(BACKENDS)}, got {s.backend!r}")
+    return s
+
+
+# --- GIDRMBO at a budget ---------------------------------------------------------------------------------
+def gidrmbo_budget(params, h_bar: int) -> int:
+    """Objective evaluations per frame of GIDRMBO with ``params`` and ``h_bar`` fine-tuning samples."""
+    from estimator.trackers import GIDRMBOTracker
+
+    return int(GIDRMBOTracker(None, None, params=params, h_bar=h_bar).evaluations_per_frame)
+
+
+def gidrmbo_params_for_budget(target: int):
+    """(MBOParams, h_bar, exact budget) for about ``target`` evaluations per frame.
+
+    Keeps the shape of the defaults (149 evaluations: n_ls 3, 16 samples x 3 rounds, h_bar 16): the
+    linear search keeps n_ls = 3 unless it would take more than half the budget (then fewer interior
+    points), h_bar is ~16/149 of the budget, and the rest goes to the Boltzmann rounds, 3 of them
+    (fewer when a round would get fewer than 4 samples); h_bar absorbs the remainder, so every target
+    from :data:`MIN_GIDRMBO_BUDGET` up is met exactly. The budget is counted by
+    ``GIDRMBOTracker.evaluations_per_frame`` itself.
+    """
+    from estimator.mbo import MBOParams
+
+    target = int(target)
+    if target < MIN_GIDRMBO_BUDGET:
+        raise ValueError(f"--budgets: GIDRMBO needs at least {MIN_GIDRMBO_BUDGET} evaluations per frame, "
+                         f"got {target}")
+    d = MBOParams()
+    from estimator.trackers import GIDRMBOTracker
+
+    h_default = int(inspect.signature(GIDRMBOTracker.__init__).parameters["h_bar"].default)
+    per_frame_default = gidrmbo_budget(d, h_default)
+
+    def base(n_ls):  # both sub-vector searches with no Boltzmann sample and no fine-tuning
+        return gidrmbo_budget(dataclasses.replace(d, n_ls=n_ls, n_lns=0, rounds=0), 0)
+
+    n_ls = d.n_ls
+    while n_ls > 0 and base(n_ls) > target / 2:
+        n_ls -= 1
+    two = gidrmbo_budget(dataclasses.replace(d, n_ls=n_ls, n_lns=1, rounds=1), 0) - base(n_ls)  # per sample
+    h_target = int(round(target * h_default / per_frame_default))
+    rest = max(target - base(n_ls) - h_target, two)
+    rounds = d.rounds
+    while rounds > 1 and rest // (two * rounds) < 4:
+        rounds -= 1
+    n_lns = max(1, rest // (two * rounds))
+    p = dataclasses.replace(d, n_ls=n_ls, n_lns=int(n_lns), rounds=int(rounds))
+    h_bar = max(0, target - gidrmbo_budget(p, 0))
+    return p, int(h_bar), gidrmbo_budget(p, int(h_bar))
+
+
+def default_budget() -> int:
+    """GIDRMBO's evaluations per frame at its defaults: the equal budget of the baselines (as
+    :func:`tools.experiments.run_estimation` uses)."""
+    from estimator.trackers import GIDRMBOTracker
+
+    return int(GIDRMBOTracker(None, None).evaluations_per_frame)
+
+
+# --- models ------------------------------------------------------------------------------------------------
+def _trainer():
+    """tools.training when it exists (train_model and default_sources), else None."""
+    try:
+        from tools import training
+    except ModuleNotFoundError as exc:
+        if exc.name in ("tools.training",):
+            return None
+        raise
+    if hasattr(training, "train_model") and hasattr(training, "default_sources"):
+        return training
+    return None
+
+
+def train_model(kind: str, fps: float, seed: int = 0, **opts):
+    """(fitted GIDRM, description) of the walking (``kind`` "walk") or jogging ("jog") model; ``opts``
+    go to ``tools.training.train_model`` (the stand-in takes only ``max_iter``)."""
+    tr = _trainer()
+    extra = "".join(f", {k}={v!r}" for k, v in sorted(opts.items()))
+    if tr is not None:
+        model = tr.train_model(tr.default_sources(kind, fps=fps), seed=seed, **opts)
+        return model, f"tools.training.train_model(default_sources({kind!r}, fps={fps:g}), seed={seed}{extra})"
+    # stand-in until tools.training lands: one whole cycle of the training window
+    from estimator.gidrm import GIDRM, cycle_window
+    from scenes.trials import make_trial
+
+    m = make_trial(f"{kind}-train", fps=fps)
+    a, b = cycle_window(m.poses, cycles=1)
+    kw = {"max_iter": opts["max_iter"]} if "max_iter" in opts else {}
+    return (GIDRM(seed=seed, **kw).fit(m.window(a, b)),
+            f"fallback: GIDRM({kw or ''}).fit({kind}-train window {a}:{b} at {fps:g} fps)")
+
+
+def _sha256(path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def model_name(kind: str, opts: dict) -> str:
+    return kind + "".join(f"_{k}{v}" for k, v in sorted(opts.items()))
+
+
+def ensure_model(out: Path, kind: str, fps: float, log, opts: dict | None = None) -> tuple[Path, str]:
+    """``out/models/{kind}.npz`` (``{kind}_{opt}{value}...npz`` with ``opts``), trained once; retrained
+    when it was the stand-in and tools.training has landed since, or at another fps. Returns
+    (path, sha256)."""
+    opts = dict(opts or {})
+    d = out / "models"
+    d.mkdir(parents=True, exist_ok=True)
+    name = model_name(kind, opts)
+    path, info = d / f"{name}.npz", d / f"{name}.json"
+    trainer = "tools.training" if _trainer() is not None else "fallback"
+    try:
+        doc = json.loads(info.read_text())
+    except (OSError, ValueError):
+        doc = None
+    if (path.is_file() and isinstance(doc, dict) and doc.get("trainer") == trainer and doc.get("fps") == fps
+            and doc.get("opts", {}) == opts and doc.get("sha256") == _sha256(path)):
+        return path, doc["sha256"]
+    t0 = time.perf_counter()
+    log(f"training the {kind} model ({trainer}) ...")
+    model, desc = train_model(kind, fps, **opts)
+    model.save(path)  # atomic
+    sha = _sha256(path)
+    _atomic_text(info, json.dumps({"trainer": trainer, "description": desc, "fps": fps, "opts": opts,
+                                   "sha256": sha, "seconds": time.perf_counter() - t0}, indent=2))
+    log(f"trained the {kind} model in {time.perf_counter() - t0:.1f} s: {desc} -> {path}")
+    return path, sha
+
+
+# --- datasets -------------------------------------------------------------------------------------------
+def trial_frames(trial: str, frames: int, fps: float) -> int:
+    """Frames to render: frame 0 plus ``frames`` tracked ones, at most the trial's window."""
+    from scenes.trials import source_window
+
+    a, b = source_window(trial, fps)
+    return min(int(frames) + 1, b - a)
+
+
+def data_name(trial: str, body: str, n: int, res, fps: float) -> str:
+    return f"{trial}_{body}_{n}f_{res[0]}x{res[1]}_{fps:g}fps"
+
+
+def ensure_dataset(out: Path, trial: str, body: str, n: int, res, fps: float, workers: int = 1) -> Path:
+    """The rendered dataset of ``trial`` for ``body`` (``gidrmbo generate --scene TRIAL``; resumes an
+    unfinished one)."""
+    from tools.cli import build_parser
+    from tools.dataset import open_dataset
+
+    path = out / "data" / data_name(trial, body, n, res, fps)
+    if path.exists():
+        ds = open_dataset(path)
+        if ds.n_frames != n or tuple(ds.resolution) != tuple(res) or ds.subject != body:
+            raise ValueError(f"{path}: holds another dataset ({ds.n_frames} frames, {ds.resolution}, "
+                             f"{ds.subject}); move it away or choose another --out")
+        return path
+    path.parent.mkdir(parents=True, exist_ok=True)
+    argv = ["generate", "--scene", trial, "--subject", body, "--frames", str(n), "--fps", repr(float(fps)),
+            "--cameras", "humaneva3", "--resolution", f"{res[0]}x{res[1]}", "--seed", "0",
+            "--out", str(path), "--quiet"] + (["--workers", str(workers)] if workers > 1 else [])
+    args = build_parser().parse_args(argv)
+    rc = args.func(args)
+    if rc:
+        raise RuntimeError(f"gidrmbo {' '.join(argv)} failed (exit code {rc})")
+    return path
+
+
+def body_available(body: str) -> str | None:
+    """None when ``body`` can be built here, else why not (one line)."""
+    try:
+        from scenes.body import get_body
+
+        get_body(body)
+        get_body(body, coarse=True)
+    except Exception as exc:  # an asset that cannot be fetched, a missing optional package ...
+        text = str(exc).strip().splitlines()
+        return f"{type(exc).__name__}: {text[0] if text else ''}"
+    return None
+
+
+# --- runs -------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class RunSpec:
+    """One tracking run; plain data (picklable for Dask workers)."""
+
+    kind: str  # "main" (equal budget) or "budget" (the sweep)
+    trial: str
+    truth: str
+    scorer: str
+    tracker: str  # gidrmbo, pf, apf, gpf, pf-cv, ...
+    seed: int
+    budget: int  # evaluations per frame (GIDRMBO: exact, from its params)
+    dataset: str
+    path: str
+    resolution: tuple
+    backend: str
+    model: str | None = None
+    model_sha256: str | None = None
+    mbo: dict | None = None  # GIDRMBO: MBOParams fields
+    h_bar: int | None = None
+
+    def key(self) -> dict:
+        """The run's identity: a run directory whose settings.key equals this is not recomputed."""
+        return {"experiment": "errors", "trial": self.trial, "truth_body": self.truth, "scorer_body": self.scorer,
+                "tracker": self.tracker, "seed": int(self.seed), "budget": int(self.budget),
+                "dataset": Path(self.dataset).name, "resolution": list(self.resolution), "backend": self.backend,
+                "model_sha256": self.model_sha256, "mbo": self.mbo, "h_bar": self.h_bar}
+
+
+def run_name(tracker: str, budget: int, seed: int, mbo: dict | None = None, h_bar: int | None = None) -> str:
+    p = "" if mbo is None else f"_ls{mbo['n_ls']}-lns{mbo['n_lns']}-r{mbo['rounds']}-h{h_bar}"
+    return f"{tracker}_b{budget}{p}_s{seed}"
+
+
+def is_done(spec: RunSpec) -> bool:
+    try:
+        doc = json.loads((Path(spec.path) / "run.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return (isinstance(doc, dict) and doc.get("format") == "gidrmbo-run"
+            and doc.get("settings", {}).get("key") == _jsonable(spec.key())
+            and (Path(spec.path) / "estimates.npz").is_file())
+
+
+def _jsonable(obj):
+    return json.loads(json.dumps(obj))
+
+
+_PROC: dict = {}  # per-process caches: the open scorer, the loaded dataset, models
+
+
+def _release_scorer() -> None:
+    old = _PROC.pop("scorer", None)
+    if old is not None:
+        old[1].release()
+
+
+def _scorer(name: str, cameras, resolution, backend: str):
+    from render.scorer import Scorer
+    from scenes.body import get_body
+    from scenes.cameras import cameras_to_json
+
+    key = (name, cameras_to_json(list(cameras)), tuple(resolution), backend)
+    hit = _PROC.get("scorer")
+    if hit is not None and hit[0] == key:
+        return hit[1]
+    _release_scorer()
+    scorer = Scorer(get_body(name, coarse=True), cameras, resolution=tuple(resolution), backend=backend)
+    _PROC["scorer"] = (key, scorer)
+    return scorer
+
+
+def _dataset(path: str):
+    from tools.dataset import open_dataset
+
+    hit = _PROC.get("dataset")
+    if hit is not None and hit[0] == path:
+        return hit[1]
+    ds = open_dataset(path).load()
+    _PROC["dataset"] = (path, ds)
+    return ds
+
+
+def _model(path: str, sha: str):
+    from estimator.gidrm import GIDRM
+
+    models = _PROC.setdefault("models", {})
+    if (path, sha) not in models:
+        models[(path, sha)] = GIDRM.load(path)
+    return models[(path, sha)]
+
+
+def make_run_tracker(spec: RunSpec, scorer, model, fps: float | None = None):
+    """The tracker of ``spec``: GIDRMBO with its (budget) params (and the data's ``fps`` where it takes
+    one), or a baseline at ``spec.budget``."""
+    from estimator.mbo import MBOParams
+    from estimator.trackers import GIDRMBOTracker
+    from tools.experiments import make_tracker
+
+    if spec.tracker == "gidrmbo":
+        kw = {} if spec.h_bar is None else {"h_bar": spec.h_bar}
+        if fps is not None and "fps" in inspect.signature(GIDRMBOTracker.__init__).parameters:
+            kw["fps"] = fps
+        params = MBOParams(**spec.mbo) if spec.mbo is not None else MBOParams()
+        trk = GIDRMBOTracker(model, scorer, params=params, seed=spec.seed, **kw)
+        if trk.evaluations_per_frame != spec.budget:
+            raise RuntimeError(f"gidrmbo: {trk.evaluations_per_frame} evaluations per frame, planned {spec.budget}")
+        return trk
+    base, _, motion = spec.tracker.partition("-")
+    opts = {"motion": motion} if motion else {}
+    return make_tracker(base, scorer, None, budget=spec.budget, seed=spec.seed, **opts)
+
+
+def run_one(spec: RunSpec) -> str:
+    """Track one run and write its directory (atomic); returns its path. Safe to call in a worker
+    process: the scorer (and any GL context) is created in the calling process."""
+    from scenes.body import get_body
+    from tools.experiments import track, write_run
+
+    if is_done(spec):
+        return spec.path
+    ds = _dataset(spec.dataset)
+    scorer = _scorer(spec.scorer, ds.cameras, spec.resolution, spec.backend)
+    model = _model(spec.model, spec.model_sha256) if spec.tracker == "gidrmbo" else None
+    trk = make_run_tracker(spec, scorer, model, ds.fps)
+    body = get_body(spec.scorer, coarse=True)
+    result = track(ds, trk, 0, ds.n_frames, body.skeleton, progress=False)
+    settings = {"dataset": str(Path(spec.dataset).resolve()), "tracker": spec.tracker, "model": spec.model,
+                "frames": [0, int(ds.n_frames)], "resolution": list(spec.resolution),
+                "backend": scorer.backend_name, "scorer_body": body.name, "truth_body": spec.truth,
+                "trial": spec.trial, "seed": int(spec.seed), "budget": int(spec.budget), "kind": spec.kind,
+                "mbo": spec.mbo, "h_bar": spec.h_bar, "key": _jsonable(spec.key())}
+    write_run(spec.path, result, settings)
+    return spec.path
+
+
+def _run_task(spec: RunSpec) -> str:  # Dask task
+    return run_one(spec)
+
+
+def scorer_bodies(truth: str, choice: str) -> list[str]:
+    want = {"s1": ["S1"], "matching": [truth], "both": ["S1", truth]}[choice]
+    return list(dict.fromkeys(want))
+
+
+def plan(s: Settings, datasets: dict, models: dict, bodies: list[str]) -> list[RunSpec]:
+    """Every run of the experiment (main runs, then the budget sweep), without duplicates.
+
+    ``datasets[(trial, body)]`` = dataset path; ``models[kind]`` = (path, sha256).
+    """
+    out = Path(s.out)
+    trackers = s.trackers or available_trackers()
+    B = default_budget()
+    specs: dict[str, RunSpec] = {}
+    res = tuple(int(v) for v in s.resolution)
+
+    def add(kind, trial, truth, scorer, tracker, seed, budget, mbo=None, h_bar=None):
+        ds = datasets[(trial, truth)]
+        mpath, msha = models["jog" if trial.startswith("jog") else "walk"] if tracker == "gidrmbo" else (None, None)
+        name = run_name(tracker, budget, seed, mbo, h_bar)
+        path = out / "runs" / Path(ds).name / f"{scorer}-{res[0]}x{res[1]}-{s.backend}" / name
+        spec = RunSpec(kind, trial, truth, scorer, tracker, int(seed), int(budget), str(ds), str(path), res,
+                       s.backend, None if mpath is None else str(mpath), msha, mbo, h_bar)
+        specs.setdefault(str(path), spec)
+
+    for trial in s.trials:
+        for truth in bodies:
+            for scorer in scorer_bodies(truth, s.scorer_body):
+                for tracker in trackers:
+                    for seed in s.seeds:
+                        if tracker == "gidrmbo":
+                            from estimator.mbo import MBOParams
+                            from estimator.trackers import GIDRMBOTracker
+
+                            h0 = int(inspect.signature(GIDRMBOTracker.__init__).parameters["h_bar"].default)
+                            add("main", trial, truth, scorer, tracker, seed, B, dataclasses.asdict(MBOParams()), h0)
+                        else:
+                            add("main", trial, truth, scorer, tracker, seed, B)
+    trial, truth = s.budget_case
+    if s.budgets and truth in bodies:
+        for target in s.budgets:
+            for tracker in trackers:
+                for seed in s.seeds:
+                    if tracker == "gidrmbo":
+                        p, h, exact = gidrmbo_params_for_budget(target)
+                        add("budget", trial, truth, truth, tracker, seed, exact, dataclasses.asdict(p), h)
+                    else:
+                        add("budget", trial, truth, truth, tracker, seed, int(target))
+    return list(specs.values())
+
+
+def execute(specs: list[RunSpec], workers: int = 1, progress: bool = True) -> dict:
+    """Run every spec that is not done yet; returns {"computed": n, "skipped": n, "seconds": s}."""
+    from tqdm.auto import tqdm
+
+    todo = [sp for sp in specs if not is_done(sp)]
+    # group by dataset and scorer so that each process opens them once
+    todo.sort(key=lambda sp: (sp.dataset, sp.scorer, sp.tracker, sp.budget, sp.seed))
+    t0 = time.perf_counter()
+    bar = tqdm(total=len(specs), initial=len(specs) - len(todo), unit="run", desc="experiment errors",
+               disable=(not progress) or None, file=sys.stderr)
+    try:
+        if workers <= 1 or len(todo) <= 1:
+            for sp in todo:
+                bar.set_postfix_str(f"{sp.trial} {sp.truth}/{sp.scorer} {sp.tracker} b{sp.budget} s{sp.seed}",
+                                    refresh=False)
+                run_one(sp)
+                bar.update(1)
+        else:
+            from distributed import as_completed
+
+            from tools.parallel import dask_client
+
+            with dask_client(workers) as client:
+                futures = [client.submit(_run_task, sp, key=f"gidrmbo-exp-{hashlib.sha1(sp.path.encode()).hexdigest()}",
+                                         pure=False) for sp in todo]
+                try:
+                    for fut in as_completed(futures, loop=client.loop):
+                        fut.result()
+                        bar.update(1)
+                finally:
+                    client.cancel([f for f in futures if not f.done()])
+    finally:
+        bar.close()
+        _release_scorer()
+        _PROC.pop("dataset", None)
+    return {"computed": len(todo), "skipped": len(specs) - len(todo), "seconds": time.perf_counter() - t0}
+
+
+# --- results ------------------------------------------------------------------------------------------------
+def run_metrics(spec: RunSpec) -> dict:
+    """Per-frame errors (frames 1..) of a finished run, against the truth and the mirrored truth."""
+    from scenes import layout
+    from scenes.skeleton import Skeleton, markers
+
+    doc = json.loads((Path(spec.path) / "run.json").read_text())
+    with np.load(Path(spec.path) / "estimates.npz", allow_pickle=False) as z:
+        est, truth = z["estimates"], z["truth"]
+    err = np.asarray(doc["errors_mm"], dtype=np.float64)[1:]
+    m_est = markers(est, Skeleton.from_subject(spec.scorer))
+    m_mir = markers(layout.mirror(truth), Skeleton.from_subject(spec.truth))
+    mir = np.linalg.norm(m_est - m_mir, axis=-1).mean(axis=-1)[1:]
+    return {"errors": err, "mirror": mir, "evaluations_per_frame": float(doc["evaluations_per_frame"]),
+            "seconds_per_frame": float(doc["seconds_per_frame"]), "backend": doc["settings"].get("backend")}
+
+
+def _row(group: list[RunSpec], mets: list[dict]) -> dict:
+    sp = group[0]
+    E = np.concatenate([m["errors"] for m in mets])
+    M = np.concatenate([m["mirror"] for m in mets])
+    return {"trial": sp.trial, "truth_body": sp.truth, "scorer_body": sp.scorer, "tracker": sp.tracker,
+            "budget": sp.budget, "seeds": [g.seed for g in group], "frames_per_run": int(len(mets[0]["errors"])),
+            "mean_mm": float(E.mean()), "std_mm": float(E.std()), "max_mm": float(E.max()),
+            "seed_means_mm": [float(m["errors"].mean()) for m in mets],
+            "mirror_mean_mm": float(M.mean()), "swapped_frames": int((M < E).sum()),
+            "frames_over_150": int((E > BAD_MM).sum()), "frames_total": int(E.size),
+            "evaluations_per_frame": float(np.mean([m["evaluations_per_frame"] for m in mets])),
+            "seconds_per_frame": float(np.mean([m["seconds_per_frame"] for m in mets])),
+            "backend": mets[0]["backend"], "mbo": sp.mbo, "h_bar": sp.h_bar, "runs": [g.path for g in group]}
+
+
+def aggregate(s: Settings, specs: list[RunSpec]) -> dict:
+    """rows (main runs, one per trial x truth x scorer x tracker over the seeds), budget rows, curves."""
+    groups: dict = {}
+    for sp in specs:
+        groups.setdefault((sp.kind, sp.trial, sp.truth, sp.scorer, sp.tracker, sp.budget), []).append(sp)
+    rows, budget_rows, curves = [], [], {}
+    cache = {}
+    for key, group in groups.items():
+        group.sort(key=lambda g: g.seed)
+        mets = [cache.setdefault(g.path, run_metrics(g)) for g in group]
+        r = _row(group, mets)
+        if key[0] == "main":
+            rows.append(r)
+            curves[(r["trial"], r["truth_body"], r["scorer_body"], r["tracker"])] = np.array(
+                [np.asarray(json.loads((Path(g.path) / "run.json").read_text())["errors_mm"]) for g in group])
+        else:
+            budget_rows.append(r)
+    # the equal-budget main runs of the budget case are one more point of the sweep (if not in it already)
+    if s.budgets:
+        have = {(r["tracker"], r["budget"]) for r in budget_rows}
+        for r in rows:
+            if ((r["trial"], r["truth_body"]) == tuple(s.budget_case) and r["scorer_body"] == r["truth_body"]
+                    and (r["tracker"], r["budget"]) not in have):
+                budget_rows.append(dict(r))
+    order = {t: i for i, t in enumerate(s.trackers or available_trackers())}
+    rows.sort(key=lambda r: (s.trials.index(r["trial"]), BODIES.index(r["truth_body"]),
+                             r["scorer_body"] != "S1", order.get(r["tracker"], 99)))
+    budget_rows.sort(key=lambda r: (order.get(r["tracker"], 99), r["budget"]))
+    return {"rows": rows, "budget_rows": budget_rows, "curves": curves}
+
+
+def _fmt_table(head: list[str], rows: list[list[str]]) -> tuple[str, str]:
+    md = "| " + " | ".join(head) + " |\n|" + "---|" * len(head) + "\n"
+    md += "".join("| " + " | ".join(r) + " |\n" for r in rows)
+    th = "".join(f"<th>{html.escape(h)}</th>" for h in head)
+    tr = "".join("<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in r) + "</tr>" for r in rows)
+    return md, f"<table><tr>{th}</tr>{tr}</table>"
+
+
+def main_table(rows: list[dict]) -> tuple[str, str]:
+    head = ["trial", "truth", "scorer", "tracker", "evals/frame", "mean mm", "std mm", "max mm", "mirror mm",
+            "swapped", f">{BAD_MM:.0f} mm", "frames", "seeds", "s/frame"]
+    body = [[r["trial"], r["truth_body"], r["scorer_body"], r["tracker"], f"{r['evaluations_per_frame']:.0f}",
+             f"{r['mean_mm']:.1f}", f"{r['std_mm']:.1f}", f"{r['max_mm']:.1f}", f"{r['mirror_mean_mm']:.1f}",
+             str(r["swapped_frames"]), str(r["frames_over_150"]), str(r["frames_total"]), str(len(r["seeds"])),
+             f"{r['seconds_per_frame']:.3f}"] for r in rows]
+    return _fmt_table(head, body)
+
+
+def pivot_table(rows: list[dict], trackers: list[str], trials: list[str], where=None) -> tuple[str, str]:
+    """tracker x trial: 'mean / max' mm (pooled over the rows ``where`` selects, e.g. truth S1 scored by S1)."""
+    head = ["tracker"] + list(trials) + ["all"]
+    body = []
+    for t in trackers:
+        cells, allm, allx = [t], [], []
+        for tr in trials:
+            sel = [r for r in rows if r["tracker"] == t and r["trial"] == tr and (where is None or where(r))]
+            if not sel:
+                cells.append("")
+                continue
+            n = np.array([r["frames_total"] for r in sel])
+            mean = float(np.sum([r["mean_mm"] * k for r, k in zip(sel, n)]) / n.sum())
+            mx = max(r["max_mm"] for r in sel)
+            allm.append((mean, n.sum()))
+            allx.append(mx)
+            cells.append(f"{mean:.1f} / {mx:.1f}")
+        if allm:
+            m = sum(a * k for a, k in allm) / sum(k for _, k in allm)
+            cells.append(f"{m:.1f} / {max(allx):.1f}")
+        else:
+            cells.append("")
+        body.append(cells)
+    return _fmt_table(head, body)
+
+
+def budget_table(rows: list[dict]) -> tuple[str, str]:
+    head = ["tracker", "budget", "evals/frame", "mean mm", "std mm", "max mm", f">{BAD_MM:.0f} mm", "frames",
+            "GIDRMBO params", "s/frame"]
+    body = []
+    for r in rows:
+        p = r.get("mbo")
+        ps = "" if not p else f"n_ls {p['n_ls']}, n_lns {p['n_lns']}, rounds {p['rounds']}, h_bar {r['h_bar']}"
+        body.append([r["tracker"], str(r["budget"]), f"{r['evaluations_per_frame']:.0f}", f"{r['mean_mm']:.1f}",
+                     f"{r['std_mm']:.1f}", f"{r['max_mm']:.1f}", str(r["frames_over_150"]), str(r["frames_total"]),
+                     ps, f"{r['seconds_per_frame']:.3f}"])
+    return _fmt_table(head, body)
+
+
+# --- figures ----------------------------------------------------------------------------------------------
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, path: Path) -> None:
+    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
+    fig.savefig(tmp)
+    os.replace(tmp, path)
+
+
+def plot_trial_curves(agg: dict, trial: str, trackers: list[str], path: Path) -> None:
+    """Per-frame error of every tracker (mean over seeds, band = min..max over seeds), one panel per
+    (truth body, scorer body)."""
+    plt = _plt()
+    combos = list(dict.fromkeys((k[1], k[2]) for k in agg["curves"] if k[0] == trial))
+    n = len(combos)
+    cols = 1 if n == 1 else 2
+    rows_ = (n + cols - 1) // cols
+    fig, axes = plt.subplots(rows_, cols, figsize=(7.5 * cols, 3.2 * rows_), dpi=110, squeeze=False)
+    for ax, (truth, scorer) in zip(axes.flat, combos):
+        for t in trackers:
+            C = agg["curves"].get((trial, truth, scorer, t))
+            if C is None:
+                continue
+            x = np.arange(C.shape[1])
+            m = C.mean(axis=0)
+            ax.plot(x, m, color=COLOURS.get(t), lw=1.4, ls="--" if t.endswith("-cv") else "-",
+                    label=f"{t}: {C[:, 1:].mean():.0f} / {C[:, 1:].max():.0f} mm")
+            if len(C) > 1:
+                ax.fill_between(x, C.min(axis=0), C.max(axis=0), color=COLOURS.get(t), alpha=0.12, lw=0)
+        ax.axhline(BAD_MM, color="k", lw=0.6, ls=":")
+        ax.set_title(f"{trial}: truth {truth}, scored with {scorer}", fontsize=9)
+        ax.set_xlabel("frame")
+        ax.set_ylabel("15-marker error (mm)")
+        ax.set_ylim(bottom=0)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, title="mean / max", title_fontsize=7)
+    for ax in list(axes.flat)[n:]:
+        ax.axis("off")
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
+def plot_budget(rows: list[dict], trackers: list[str], case: tuple, path: Path) -> None:
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7.5, 4), dpi=110)
+    for t in trackers:
+        sel = sorted((r for r in rows if r["tracker"] == t), key=lambda r: r["evaluations_per_frame"])
+        if not sel:
+            continue
+        x = [r["evaluations_per_frame"] for r in sel]
+        ls = "--" if t.endswith("-cv") else "-"
+        ax.plot(x, [r["mean_mm"] for r in sel], marker="o", color=COLOURS.get(t), ls=ls, label=f"{t} mean")
+        ax.plot(x, [r["max_mm"] for r in sel], marker="v", color=COLOURS.get(t), ls=":", lw=0.8, alpha=0.7)
+    ax.set_xscale("log")
+    ticks = sorted({int(round(r["evaluations_per_frame"])) for r in rows})
+    ax.set_xticks(ticks, [str(t) for t in ticks])
+    ax.minorticks_off()
+    ax.set_xlabel("objective evaluations per frame")
+    ax.set_ylabel("15-marker error (mm)")
+    ax.set_ylim(bottom=0)
+    ax.set_title(f"error against budget: {case[0]} {case[1]} (solid/dashed mean, dotted max)", fontsize=9)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
+def plot_summary(rows: list[dict], trackers: list[str], trials: list[str], path: Path) -> None:
+    """Mean (bar) beside the worst frame (marker) per tracker and trial, over every body and scorer."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(max(7.5, 1.3 * len(trials) * max(1, len(trackers)) / 3), 4), dpi=110)
+    w = 0.8 / max(1, len(trackers))
+    for i, t in enumerate(trackers):
+        means, maxes = [], []
+        for tr in trials:
+            sel = [r for r in rows if r["tracker"] == t and r["trial"] == tr]
+            n = np.array([r["frames_total"] for r in sel]) if sel else np.array([1])
+            means.append(float(np.sum([r["mean_mm"] * k for r, k in zip(sel, n)]) / n.sum()) if sel else np.nan)
+            maxes.append(max((r["max_mm"] for r in sel), default=np.nan))
+        x = np.arange(len(trials)) + (i - (len(trackers) - 1) / 2) * w
+        ax.bar(x, means, w * 0.9, color=COLOURS.get(t), label=t, hatch="//" if t.endswith("-cv") else None)
+        ax.plot(x, maxes, "v", color=COLOURS.get(t), mec="k", ms=6)
+    ax.axhline(BAD_MM, color="k", lw=0.6, ls=":")
+    ax.set_xticks(np.arange(len(trials)), trials)
+    ax.set_ylabel("15-marker error (mm)")
+    ax.set_title("mean error (bars) and worst frame (triangles), all bodies and scorers pooled", fontsize=9)
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=7, ncol=min(4, len(trackers)))
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
+def worst_overlays(rows: list[dict], trackers: list[str], path: Path, width: int = 240) -> list[str]:
+    """One row per tracker: observed vs estimated silhouettes of its worst frame over all main runs."""
+    from PIL import Image, ImageDraw
+
+    from tools.experiments import read_run
+    from tools.report import overlay_rows
+
+    images, labels = [], []
+    for t in trackers:
+        best = None
+        for r in rows:
+            if r["tracker"] != t:
+                continue
+            for p in r["runs"]:
+                e = np.asarray(json.loads((Path(p) / "run.json").read_text())["errors_mm"])
+                k = int(np.argmax(e))
+                if best is None or e[k] > best[0]:
+                    best = (float(e[k]), p, k)
+        if best is None:
+            continue
+        run = read_run(best[1])
+        row = overlay_rows(run, [best[2]], width)[0]
+        s = run["settings"]
+        label = (f"{t}: worst frame {best[2]} of {s['trial']} (truth {s['truth_body']}, scorer "
+                 f"{s['scorer_body']}, seed {s['seed']}): {best[0]:.0f} mm")
+        tile = Image.new("RGB", (row.shape[1], 16), (255, 255, 255))
+        ImageDraw.Draw(tile).text((4, 2), label, fill=(0, 0, 0))
+        images.append(np.concatenate([np.asarray(tile), row], axis=0))
+        labels.append(label)
+    if images:
+        W = max(i.shape[1] for i in images)
+        img = np.concatenate([np.pad(i, ((0, 0), (0, W - i.shape[1]), (0, 0)), constant_values=255)
+                              for i in images], axis=0)
+        tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}.png")
+        Image.fromarray(img).save(tmp)
+        os.replace(tmp, path)
+    return labels
+
+
+# --- the whole experiment -------------------------------------------------------------------------------
+def run_experiment(s: Settings, log=None) -> dict:
+    """Train (or reuse) the models, render (or reuse) the datasets, run (or skip) every run, and write
+    the tables, figures and report into ``s.out``. Returns the results document (results.json)."""
+    s = validate(s)
+    log = log or (lambda msg: print(msg, file=sys.stderr))
+    out = Path(s.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+    notes = []
+    bodies = []
+    for b in s.bodies:
+        why = body_available(b)
+        if why is None:
+            bodies.append(b)
+        else:
+            notes.append(f"body {b} skipped: it cannot be built here ({why})")
+            log(f"note: {notes[-1]}")
+    if not bodies:
+        raise ValueError(f"--bodies: none of {', '.join(s.bodies)} can be built here")
+    trackers = list(s.trackers or available_trackers())
+    if s.trackers is None and not cv_available():
+        notes.append("the baselines take no motion option here: constant-velocity variants (pf-cv, apf-cv, "
+                     "gpf-cv) not run")
+        log(f"note: {notes[-1]}")
+    from scenes.trials import get_trial
+
+    kinds = sorted({"jog" if t.startswith("jog") else "walk" for t in s.trials})
+    models, model_info = {}, {}
+    if "gidrmbo" in trackers:
+        t0 = time.perf_counter()
+        for k in kinds:
+            models[k] = ensure_model(out, k, s.fps, log, s.model_opts)
+            model_info[k] = json.loads(models[k][0].with_suffix(".json").read_text())
+        t_models = time.perf_counter() - t0
+    else:
+        t_models = 0.0
+    t0 = time.perf_counter()
+    datasets, frames = {}, {}
+    from tqdm.auto import tqdm
+
+    pairs = [(t, b) for t in s.trials for b in bodies]
+    for trial, body in tqdm(pairs, desc="datasets", unit="dataset", disable=(not s.progress) or None, file=sys.stderr):
+        n = trial_frames(trial, s.frames, s.fps)
+        if n < s.frames + 1 and trial not in frames:
+            notes.append(f"{trial}: its window has {n} frames at {s.fps:g} fps ({get_trial(trial).description}); "
+                         f"tracked {n - 1} frames instead of {s.frames}")
+            log(f"note: {notes[-1]}")
+        if n < 2:
+            raise ValueError(f"--frames: {trial} has no frame to track after frame 0 at {s.fps:g} fps")
+        frames[trial] = n - 1
+        datasets[(trial, body)] = ensure_dataset(out, trial, body, n, s.data_resolution, s.fps, s.workers)
+    t_data = time.perf_counter() - t0
+    specs = plan(s, datasets, models, bodies)
+    stats = execute(specs, s.workers, s.progress)
+    log(f"runs: {stats['computed']} computed, {stats['skipped']} already there ({stats['seconds']:.1f} s)")
+    t0 = time.perf_counter()
+    agg = aggregate(s, specs)
+    results = {
+        "format": "gidrmbo-experiment-errors", "version": 1,
+        "settings": {**{k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(s).items()},
+                     "trackers": trackers, "bodies_run": bodies, "equal_budget": default_budget(),
+                     "tracked_frames": frames, "cameras": "humaneva3"},
+        "models": model_info, "notes": notes, "rows": agg["rows"], "budget_rows": agg["budget_rows"],
+        "timing_s": {"models": t_models, "datasets": t_data, "runs": stats["seconds"],
+                     "runs_computed": stats["computed"], "runs_skipped": stats["skipped"]},
+    }
+    write_outputs(out, s, results, agg, trackers)
+    results["timing_s"]["report"] = time.perf_counter() - t0
+    results["timing_s"]["total"] = time.perf_counter() - t_start
+    _atomic_text(out / "results.json", json.dumps(results, indent=2))
+    return results
+
+
+def write_outputs(out: Path, s: Settings, results: dict, agg: dict, trackers: list[str]) -> None:
+    rows = results["rows"]
+    trials = [t for t in s.trials if any(r["trial"] == t for r in rows)]
+    md_main, html_main = main_table(rows)
+    md_s1, html_s1 = pivot_table(rows, trackers, trials, where=lambda r: r["truth_body"] == "S1"
+                                 and r["scorer_body"] == "S1")
+    md_all, html_all = pivot_table(rows, trackers, trials)
+    md_bud, html_bud = budget_table(results["budget_rows"])
+    imgs = []
+    for t in trials:
+        plot_trial_curves(agg, t, trackers, out / f"errors_{t}.png")
+        imgs.append((f"errors_{t}.png", f"per-frame error, {t} (mean over seeds; band: min..max over seeds)"))
+    plot_summary(rows, trackers, trials, out / "summary.png")
+    imgs.insert(0, ("summary.png", "mean error beside the worst frame, per tracker and trial"))
+    if results["budget_rows"]:
+        plot_budget(results["budget_rows"], trackers, s.budget_case, out / "budget.png")
+        imgs.append(("budget.png", f"error against budget on {s.budget_case[0]} {s.budget_case[1]}"))
+    worst = worst_overlays(rows, trackers, out / "worst.png")
+    if worst:
+        imgs.append(("worst.png", "the worst frame of each tracker (grey = observed and model, red = observed "
+                                  "only, blue = model only)"))
+    st = results["settings"]
+    intro = (f"Experiment A (Fig. 5) on the real trials: {', '.join(trials)}; truth bodies {', '.join(st['bodies_run'])}; "
+             f"scorer body: {s.scorer_body}; seeds {', '.join(map(str, s.seeds))}; up to {s.frames} tracked frames "
+             f"after frame 0 (from the truth) at {s.fps:g} fps; humaneva3 rig at {s.data_resolution[0]}x"
+             f"{s.data_resolution[1]}, scored at {s.resolution[0]}x{s.resolution[1]}; every tracker at "
+             f"{st['equal_budget']} objective evaluations per frame (GIDRMBO's). Errors: mean 15-marker distance "
+             f"(mm) of the tracked frames; 'mirror' = against the left/right-mirrored truth; 'swapped' = frames "
+             f"closer to the mirrored truth than to the truth; '>{BAD_MM:.0f} mm' = frames counted as lost.")
+    notes = "".join(f"- {n}\n" for n in results["notes"])
+    models = "".join(f"- {k}: {v['description']}\n" for k, v in results["models"].items())
+    table_md = (f"# Experiment A: tracking errors\n\n{intro}\n\n"
+                f"## mean / max (mm), truth S1 scored with S1\n\n{md_s1}\n"
+                f"## mean / max (mm), all bodies and scorers pooled\n\n{md_all}\n"
+                f"## every tracker, trial and body\n\n{md_main}\n"
+                + (f"## error against budget\n\n{md_bud}\n" if results["budget_rows"] else ""))
+    _atomic_text(out / "table.md", table_md)
+    report_md = (table_md.replace("# Experiment A: tracking errors", "# gidrmbo experiment errors", 1)
+                 + (f"\n## notes\n\n{notes}" if notes else "") + (f"\n## models\n\n{models}" if models else "")
+                 + "\n## figures\n\n" + "".join(f"![{c}]({i})\n\n*{c}*\n\n" for i, c in imgs))
+    _atomic_text(out / "report.md", report_md)
+    esc = html.escape
+    page = ("<!doctype html><meta charset='utf-8'><title>gidrmbo experiment errors</title>"
+            "<style>body{font-family:sans-serif;margin:2em;max-width:1400px}td,th{padding:3px 8px;"
+            "border-bottom:1px solid #ccc;text-align:right}th{background:#eee}table{border-collapse:collapse;"
+            "margin-bottom:1.5em;font-size:0.9em}</style>"
+            f"<h1>gidrmbo experiment errors</h1><p>{esc(intro)}</p>"
+            + (f"<h2>notes</h2><ul>{''.join(f'<li>{esc(n)}</li>' for n in results['notes'])}</ul>" if notes else "")
+            + "<h2>mean / max (mm), truth S1 scored with S1</h2>" + html_s1
+            + "<h2>mean / max (mm), all bodies and scorers pooled</h2>" + html_all
+            + "".join(f"<h3>{esc(c)}</h3><p><img src='{i}' style='max-width:100%'></p>" for i, c in imgs)
+            + (f"<h2>error against budget</h2>{html_bud}" if results["budget_rows"] else "")
+            + "<h2>every tracker, trial and body</h2>" + html_main
+            + ("<h2>models</h2><ul>" + "".join(f"<li>{esc(k)}: {esc(v['description'])}</li>"
+                                               for k, v in results["models"].items()) + "</ul>" if models else ""))
+    _atomic_text(out / "report.html", page)
+
+
+def table_json(results: dict) -> list[dict]:
+    """The table rows for ``--json`` (without run paths)."""
+    keep = ("trial", "truth_body", "scorer_body", "tracker", "budget", "evaluations_per_frame", "mean_mm",
+            "std_mm", "max_mm", "mirror_mean_mm", "swapped_frames", "frames_over_150", "frames_total", "seeds",
+            "seed_means_mm", "seconds_per_frame")
+    return [{k: r[k] for k in keep} for r in results["rows"]]
+
+
+__all__ = ["Settings", "RunSpec", "run_experiment", "validate", "plan", "execute", "aggregate",
+           "gidrmbo_params_for_budget", "gidrmbo_budget", "default_budget", "available_trackers", "cv_available",
+           "ensure_model", "ensure_dataset", "train_model", "trial_frames", "run_one", "table_json",
+           "parse_choices", "parse_ints"]
