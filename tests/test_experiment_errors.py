@@ -59,6 +59,14 @@ def test_bad_arguments_give_one_line_errors_naming_the_option(tmp_path, capsys, 
     assert len(err.splitlines()) == 1 and option in err, err
 
 
+def test_a_foreign_nonempty_out_is_refused(tmp_path, capsys):
+    (tmp_path / "notes.txt").write_text("mine")
+    rc = main(["experiment", "errors", "--quick", "--quiet", "--out", str(tmp_path)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "--out" in err and len(err.splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
+
+
 def test_experiment_group_without_subcommand_prints_help(capsys):
     assert main(["experiment"]) == 1
     assert "errors" in capsys.readouterr().out

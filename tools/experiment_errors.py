@@ -70,6 +70,7 @@ class Settings:
     backend: str = "auto"
     budgets: tuple = BUDGETS
     budget_case: tuple = ("walk-1", "S1")
+    budget_seeds: tuple | None = None  # seeds of the budget sweep (None: ``seeds``)
     workers: int = 1
     progress: bool = True
     quick: bool = False
@@ -169,6 +170,8 @@ def validate(s: Settings) -> Settings:
     if s.budgets and tuple(s.budget_case) not in {(t, b) for t in s.trials for b in s.bodies}:
         raise ValueError(f"--budgets: the budget sweep runs on {s.budget_case[0]} {s.budget_case[1]}, which is "
                          f"not among --trials/--bodies (or give --budgets none)")
+    if s.budget_seeds is not None and (not s.budget_seeds or any(int(x) < 0 for x in s.budget_seeds)):
+        raise ValueError(f"--budget-seeds: expected one or more non-negative integers, got {s.budget_seeds}")
     if int(s.workers) < 1:
         raise ValueError(f"--workers: expected a positive number of worker processes, got {s.workers}")
     from render.scorer import BACKENDS
@@ -515,7 +518,11 @@ def plan(s: Settings, datasets: dict, models: dict, bodies: list[str]) -> list[R
     """
     out = Path(s.out)
     trackers = s.trackers or available_trackers()
+    from estimator.mbo import MBOParams
+    from estimator.trackers import GIDRMBOTracker
+
     B = default_budget()
+    h0 = int(inspect.signature(GIDRMBOTracker.__init__).parameters["h_bar"].default)
     specs: dict[str, RunSpec] = {}
     res = tuple(int(v) for v in s.resolution)
 
@@ -534,10 +541,6 @@ def plan(s: Settings, datasets: dict, models: dict, bodies: list[str]) -> list[R
                 for tracker in trackers:
                     for seed in s.seeds:
                         if tracker == "gidrmbo":
-                            from estimator.mbo import MBOParams
-                            from estimator.trackers import GIDRMBOTracker
-
-                            h0 = int(inspect.signature(GIDRMBOTracker.__init__).parameters["h_bar"].default)
                             add("main", trial, truth, scorer, tracker, seed, B, dataclasses.asdict(MBOParams()), h0)
                         else:
                             add("main", trial, truth, scorer, tracker, seed, B)
@@ -545,7 +548,7 @@ def plan(s: Settings, datasets: dict, models: dict, bodies: list[str]) -> list[R
     if s.budgets and truth in bodies:
         for target in s.budgets:
             for tracker in trackers:
-                for seed in s.seeds:
+                for seed in (s.seeds if s.budget_seeds is None else s.budget_seeds):
                     if tracker == "gidrmbo":
                         p, h, exact = gidrmbo_params_for_budget(target)
                         add("budget", trial, truth, truth, tracker, seed, exact, dataclasses.asdict(p), h)
@@ -625,29 +628,27 @@ def _row(group: list[RunSpec], mets: list[dict]) -> dict:
 
 
 def aggregate(s: Settings, specs: list[RunSpec]) -> dict:
-    """rows (main runs, one per trial x truth x scorer x tracker over the seeds), budget rows, curves."""
+    """rows (main runs, one per trial x truth x scorer x tracker over the seeds), budget rows (the
+    sweep's runs and the equal-budget runs of the budget case, over the budget seeds), curves."""
     groups: dict = {}
+    bgroups: dict = {}
+    bseeds = set(s.seeds if s.budget_seeds is None else s.budget_seeds)
     for sp in specs:
-        groups.setdefault((sp.kind, sp.trial, sp.truth, sp.scorer, sp.tracker, sp.budget), []).append(sp)
+        if sp.kind == "main":
+            groups.setdefault((sp.trial, sp.truth, sp.scorer, sp.tracker, sp.budget), []).append(sp)
+        if (s.budgets and (sp.trial, sp.truth) == tuple(s.budget_case) and sp.scorer == sp.truth
+                and sp.seed in bseeds):
+            bgroups.setdefault((sp.tracker, sp.budget), []).append(sp)
     rows, budget_rows, curves = [], [], {}
     cache = {}
-    for key, group in groups.items():
-        group.sort(key=lambda g: g.seed)
-        mets = [cache.setdefault(g.path, run_metrics(g)) for g in group]
-        r = _row(group, mets)
-        if key[0] == "main":
-            rows.append(r)
-            curves[(r["trial"], r["truth_body"], r["scorer_body"], r["tracker"])] = np.array(
-                [np.asarray(json.loads((Path(g.path) / "run.json").read_text())["errors_mm"]) for g in group])
-        else:
-            budget_rows.append(r)
-    # the equal-budget main runs of the budget case are one more point of the sweep (if not in it already)
-    if s.budgets:
-        have = {(r["tracker"], r["budget"]) for r in budget_rows}
-        for r in rows:
-            if ((r["trial"], r["truth_body"]) == tuple(s.budget_case) and r["scorer_body"] == r["truth_body"]
-                    and (r["tracker"], r["budget"]) not in have):
-                budget_rows.append(dict(r))
+    for target, gs in ((rows, groups), (budget_rows, bgroups)):
+        for group in gs.values():
+            group.sort(key=lambda g: g.seed)
+            target.append(_row(group, [cache.setdefault(g.path, run_metrics(g)) for g in group]))
+    for group in groups.values():
+        sp = group[0]
+        curves[(sp.trial, sp.truth, sp.scorer, sp.tracker)] = np.array(
+            [np.asarray(json.loads((Path(g.path) / "run.json").read_text())["errors_mm"]) for g in group])
     order = {t: i for i, t in enumerate(s.trackers or available_trackers())}
     rows.sort(key=lambda r: (s.trials.index(r["trial"]), BODIES.index(r["truth_body"]),
                              r["scorer_body"] != "S1", order.get(r["tracker"], 99)))
@@ -854,13 +855,29 @@ def worst_overlays(rows: list[dict], trackers: list[str], path: Path, width: int
 
 
 # --- the whole experiment -------------------------------------------------------------------------------
+MARKER = "experiment.json"
+
+
+def claim_out(out: Path) -> None:
+    """Make ``out`` an experiment directory (marked by experiment.json); refuse a non-empty directory that
+    is not one, so nothing of someone else's is overwritten."""
+    if out.exists() and not out.is_dir():
+        raise FileExistsError(f"--out: {out} exists and is not a directory")
+    if out.is_dir() and any(out.iterdir()) and not (out / MARKER).is_file():
+        raise FileExistsError(f"--out: {out} exists, is not empty and is not a gidrmbo experiment directory "
+                              f"(no {MARKER}); choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    if not (out / MARKER).is_file():
+        _atomic_text(out / MARKER, json.dumps({"format": "gidrmbo-experiment", "version": 1}, indent=2))
+
+
 def run_experiment(s: Settings, log=None) -> dict:
     """Train (or reuse) the models, render (or reuse) the datasets, run (or skip) every run, and write
     the tables, figures and report into ``s.out``. Returns the results document (results.json)."""
     s = validate(s)
     log = log or (lambda msg: print(msg, file=sys.stderr))
     out = Path(s.out)
-    out.mkdir(parents=True, exist_ok=True)
+    claim_out(out)
     t_start = time.perf_counter()
     notes = []
     bodies = []

@@ -26,6 +26,8 @@ def errors(args) -> int:
                                           case=str.lower)
     if args.seeds is not None:
         kw["seeds"] = xe.parse_ints(args.seeds, "--seeds", minimum=0)
+    if args.budget_seeds is not None:
+        kw["budget_seeds"] = xe.parse_ints(args.budget_seeds, "--budget-seeds", minimum=0)
     if args.frames is not None:
         if args.frames < 1:
             raise ValueError(f"--frames: expected at least 1 tracked frame, got {args.frames}")
@@ -96,6 +98,7 @@ def register(sub) -> None:
     e.add_argument("--fps", type=float, help="frame rate (default 30)")
     e.add_argument("--budgets", help="evaluations per frame of the budget sweep on walk-1 S1 "
                                      "(default 50,100,200,500,1000,2000; 'none' to skip)")
+    e.add_argument("--budget-seeds", help="seeds of the budget sweep (default: --seeds)")
     e.add_argument("--resolution", help="scoring resolution WIDTHxHEIGHT (default 160x120)")
     e.add_argument("--data-resolution", help="rendered dataset resolution (default 640x480)")
     e.add_argument("--backend", default="auto", choices=["auto", "cpu", "gl", "reference"], help="scorer backend")
