@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from estimator import rootmotion
 from estimator.backmap import OLSBackMap
 from estimator.gpdm import GPDM
 from scenes import layout
@@ -70,6 +71,15 @@ def root_from_features(F: np.ndarray, lever_mm: float) -> np.ndarray:
     return np.column_stack([F[:, 0:3], np.arctan2(F[:, 4], F[:, 3]), F[:, 5] / lever_mm, F[:, 6] / lever_mm])
 
 
+# relative root: root-motion vectors (estimator.rootmotion) weighted so that each feature is a length in
+# pelvis heights moved in REL_TAU_S: velocities x tau, angles x REL_LEVER (one radian of yaw rate, pitch or
+# roll moves a body point about one pelvis height per radian)
+REL_TAU_S = 1.0 / 30.0
+REL_LEVER = 1.0
+_REL_WEIGHTS = np.array([REL_TAU_S, REL_TAU_S, 1.0, REL_LEVER * REL_TAU_S, REL_LEVER, REL_LEVER])
+ROOT_MODES = ("relative", "absolute")
+
+
 class SubVectorModel:
     """GPDM + back-mapping for one sub-vector. ``transform`` takes the sub-vector's raw values
     (root: 6 values mm/rad; pose: 34 radians), ``inverse_transform`` returns them.
@@ -78,11 +88,19 @@ class SubVectorModel:
     ``lengths_`` (frames per training sequence), ``offset_`` / ``scale_`` of the features.
     """
 
-    def __init__(self, name: str, lever_mm: float = 1000.0):
+    def __init__(self, name: str, lever_mm: float = 1000.0, mode: str = "absolute"):
         if name not in SUBVECTORS:
             raise ValueError(f"sub-vector: expected one of {SUBVECTORS}, got {name!r}")
+        if mode not in ROOT_MODES:
+            raise ValueError(f"root: expected one of {', '.join(ROOT_MODES)}, got {mode!r}")
         self.name, self.lever_mm = name, float(lever_mm)
+        self.mode = mode if name == "root" else "absolute"
         self.slice = layout.ROOT if name == "root" else layout.POSE
+
+    @property
+    def relative(self) -> bool:
+        """True for a relative root: its values are root-motion vectors (estimator.rootmotion), not places."""
+        return self.mode == "relative"
 
     @property
     def dim(self) -> int:
@@ -97,8 +115,10 @@ class SubVectorModel:
         return Ys, single
 
     def raw_features(self, Ys: np.ndarray) -> np.ndarray:
-        """Unscaled features (root: mm; pose: radians)."""
-        return root_features(Ys, self.lever_mm) if self.name == "root" else Ys
+        """Unscaled features (absolute root: mm; relative root: pelvis heights; pose: radians)."""
+        if self.name == "pose":
+            return Ys
+        return Ys * _REL_WEIGHTS if self.relative else root_features(Ys, self.lever_mm)
 
     def features(self, Ys) -> np.ndarray:
         """Scaled features fed to the GPDM and the back-mapping."""
@@ -107,7 +127,9 @@ class SubVectorModel:
 
     def from_features(self, F: np.ndarray) -> np.ndarray:
         R = F * self.scale_ + self.offset_
-        return root_from_features(R, self.lever_mm) if self.name == "root" else R
+        if self.name == "pose":
+            return R
+        return R / _REL_WEIGHTS if self.relative else root_from_features(R, self.lever_mm)
 
     def fit(self, seqs: list[np.ndarray], gpdm: GPDM, backmap: OLSBackMap) -> "SubVectorModel":
         raw = [self.raw_features(s) for s in seqs]
@@ -148,6 +170,11 @@ class SubVectorModel:
             out, var = out[0], var[0]
         return out, var
 
+    def nearest_frame(self, ys) -> int:
+        """Index of the training frame whose (scaled) features are nearest those of ``ys`` (dim,)."""
+        d = self.features(ys)[0] - (self.gpdm_.Y_ + self.gpdm_.mean_)
+        return int(np.argmin(np.einsum("nd,nd->n", d, d)))
+
     def next_latent(self, X) -> np.ndarray:
         """Mean latent dynamics step x_t -> x_t+1 (for trackers)."""
         return self.gpdm_.predict_dynamics(X)
@@ -155,7 +182,7 @@ class SubVectorModel:
     def get_state(self, prefix: str) -> tuple[dict, dict]:
         gm, ga = self.gpdm_.get_state()
         bm, ba = self.backmap_.get_state()
-        meta = {"lever_mm": self.lever_mm, "scale": self.scale_, "gpdm": gm, "backmap": bm}
+        meta = {"lever_mm": self.lever_mm, "mode": self.mode, "scale": self.scale_, "gpdm": gm, "backmap": bm}
         arrays = {f"{prefix}.offset": self.offset_}
         arrays.update({f"{prefix}.gpdm.{k}": v for k, v in ga.items()})
         arrays.update({f"{prefix}.backmap.{k}": v for k, v in ba.items()})
@@ -163,13 +190,20 @@ class SubVectorModel:
 
     @classmethod
     def from_state(cls, name: str, meta: dict, arrays: dict) -> "SubVectorModel":
-        m = cls(name, meta["lever_mm"])
+        m = cls(name, meta["lever_mm"], meta.get("mode", "absolute"))
         m.scale_ = float(meta["scale"])
         m.offset_ = np.asarray(arrays[f"{name}.offset"], np.float64)
         pick = lambda p: {k[len(p):]: v for k, v in arrays.items() if k.startswith(p)}  # noqa: E731
         m.gpdm_ = GPDM.from_state(meta["gpdm"], pick(f"{name}.gpdm."))
         m.backmap_ = OLSBackMap.from_state(meta["backmap"], pick(f"{name}.backmap."))
         return m
+
+
+def subject_height(subject: str | None) -> float:
+    """Standing pelvis height (mm) of a subject by name (None: S1), the relative root's unit of length."""
+    from scenes.skeleton import get_subject
+
+    return float(get_subject(subject or "S1").standing_pelvis_height)
 
 
 def _as_pose_sequences(motions) -> tuple[list[np.ndarray], list[dict]]:
@@ -205,15 +239,25 @@ class GIDRM:
     about 1 for both), or "none" / "pose" / "root" / "both" to force it. Closing a window that is not whole
     cycles ties different poses together and breaks the back-mapping, hence the check.
     ``noise_floor`` see :class:`GPDM`; ``seed``; ``verbose`` shows tqdm bars.
+    ``root``: "relative" (default) models the root as motion (:mod:`estimator.rootmotion`: velocity in
+    the heading frame, yaw rate, height, pitch, roll, lengths in pelvis heights), so the model does not
+    depend on where the person walks or which way they head; "absolute" is the paper's root (position and
+    heading in the world), which only tracks a test motion that retraces the training path.
+    ``fps``: the frame rate of training arrays that are not :class:`Motion` objects (Motions carry theirs).
 
     Learned: ``root_`` and ``pose_`` (:class:`SubVectorModel`), ``training_`` (one dict per training
-    motion: source, fps, subject, frames).
+    motion: source, fps, subject, frames), ``fps_`` (the training frame rate), ``height_mm_`` (standing
+    pelvis height of the first training subject).
     """
 
     def __init__(self, q: int = 3, balanced: bool = True, kappa: float = 1e3, max_iter: int = 300,
                  epsilon: float | None = None, rel_epsilon: float = 1e-3, width: float | None = None,
                  width_scale: float = 1.0, lever_mm: float = 1000.0, cyclic: str = "auto", closure_steps: float = 3.0,
-                 noise_floor: float = 1e-8, seed: int = 0, verbose: bool = False):
+                 noise_floor: float = 1e-8, seed: int = 0, verbose: bool = False, root: str = "relative",
+                 fps: float = 30.0):
+        if root not in ROOT_MODES:
+            raise ValueError(f"GIDRM: root must be one of {', '.join(ROOT_MODES)}, got {root!r}")
+        self.root, self.fps = root, fps
         if cyclic not in CYCLIC:
             raise ValueError(f"GIDRM: cyclic must be one of {', '.join(CYCLIC)}, got {cyclic!r}")
         self.cyclic, self.closure_steps, self.noise_floor = cyclic, closure_steps, noise_floor
@@ -224,14 +268,24 @@ class GIDRM:
     def get_params(self) -> dict:
         return {k: getattr(self, k) for k in ("q", "balanced", "kappa", "max_iter", "epsilon", "rel_epsilon",
                                                 "width", "width_scale", "lever_mm", "cyclic", "closure_steps",
-                                                "noise_floor", "seed", "verbose")}
+                                                "noise_floor", "seed", "verbose", "root", "fps")}
 
     def fit(self, motions) -> "GIDRM":
         """Fit both sub-vector models to one or more motions (Motion or (n, 40) arrays, time order)."""
         seqs, self.training_ = _as_pose_sequences(motions)
+        rates = {float(i["fps"] or self.fps) for i in self.training_}
+        if len(rates) != 1:
+            raise ValueError(f"GIDRM.fit: training motions have different frame rates {sorted(rates)}; "
+                             f"resample them to one rate first")
+        self.fps_ = rates.pop()
+        heights = [subject_height(i["subject"]) for i in self.training_]
+        self.height_mm_ = heights[0]
         for name in SUBVECTORS:
-            sub = SubVectorModel(name, self.lever_mm)
-            parts = [s[:, sub.slice] for s in seqs]
+            sub = SubVectorModel(name, self.lever_mm, self.root)
+            if sub.relative:
+                parts = [rootmotion.root_motion(s[:, sub.slice], self.fps_, h) for s, h in zip(seqs, heights)]
+            else:
+                parts = [s[:, sub.slice] for s in seqs]
             if self.cyclic == "auto":
                 cyclic = all(len(p) >= 3 and closure_gap(sub.raw_features(p)) < self.closure_steps for p in parts)
             else:
@@ -248,28 +302,44 @@ class GIDRM:
         if not hasattr(self, "pose_"):
             raise RuntimeError("GIDRM: call fit() (or GIDRM.load) first")
 
-    def transform(self, Y) -> tuple[np.ndarray, np.ndarray]:
-        """g: poses (n, 40) or (40,) -> (X_root, X_pose), each (n, q) (or (q,) for one pose)."""
+    def transform(self, Y, height_mm: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """g: poses (n, 40) or (40,) -> (X_root, X_pose), each (n, q) (or (q,) for one pose).
+
+        With a relative root, Y is a sequence at the training rate ``fps_`` (its root motion is taken
+        frame to frame) of a body of standing pelvis height ``height_mm`` (default: the training subject's).
+        """
         self._check()
         single = np.ndim(Y) == 1
         Y = layout.validate_poses(Y, where="GIDRM.transform")
-        xr, xp = self.root_.transform(Y[:, layout.ROOT]), self.pose_.transform(Y[:, layout.POSE])
+        R = Y[:, layout.ROOT]
+        if self.root_.relative:
+            R = rootmotion.root_motion(R, self.fps_, height_mm or self.height_mm_)
+        xr, xp = self.root_.transform(R), self.pose_.transform(Y[:, layout.POSE])
         return (xr[0], xp[0]) if single else (xr, xp)
 
-    def inverse_transform(self, X_root, X_pose) -> np.ndarray:
-        """f: latents (n, q) each (or (q,)) -> poses (n, 40) (or (40,))."""
+    def inverse_transform(self, X_root, X_pose, start=None, height_mm: float | None = None) -> np.ndarray:
+        """f: latents (n, q) each (or (q,)) -> poses (n, 40) (or (40,)).
+
+        With a relative root the latents are a sequence at ``fps_``: its root path is integrated from
+        ``start`` (a root (6,) or pose (40,); default the origin, heading +x) for a body of standing pelvis
+        height ``height_mm`` (default: the training subject's).
+        """
         self._check()
         single = np.ndim(X_root) == 1 and np.ndim(X_pose) == 1
         yr = np.atleast_2d(self.root_.inverse_transform(np.atleast_2d(X_root)))
         yp = np.atleast_2d(self.pose_.inverse_transform(np.atleast_2d(X_pose)))
         if len(yr) != len(yp):
             raise ValueError(f"GIDRM.inverse_transform: {len(yr)} root latents but {len(yp)} pose latents")
+        if self.root_.relative:
+            r0 = np.zeros(6) if start is None else np.asarray(start, dtype=np.float64).reshape(-1)[:6]
+            yr = rootmotion.integrate_sequence(r0, yr, 1.0 / self.fps_, height_mm or self.height_mm_)
         Y = np.hstack([yr, yp])
         return Y[0] if single else Y
 
     def reconstruct(self, Y) -> np.ndarray:
-        """f(g(y)) for poses (n, 40)."""
-        return self.inverse_transform(*self.transform(Y))
+        """f(g(y)) for poses (n, 40) (a relative root is integrated from Y[0]'s root)."""
+        Y = layout.validate_poses(Y, where="GIDRM.reconstruct")
+        return self.inverse_transform(*self.transform(Y), start=Y[0])
 
     # --- one-file save / load -------------------------------------------------------------------
     def save(self, path) -> None:
@@ -277,7 +347,8 @@ class GIDRM:
         self._check()
         path = Path(path)
         header = {"format": FORMAT, "format_version": FORMAT_VERSION, "layout_version": layout.LAYOUT_VERSION,
-                  "params": self.get_params(), "training": self.training_, "sub": {}}
+                  "params": self.get_params(), "training": self.training_, "fps": self.fps_,
+                  "height_mm": self.height_mm_, "sub": {}}
         arrays = {}
         for name in SUBVECTORS:
             meta, arr = getattr(self, f"{name}_").get_state(name)
@@ -310,8 +381,10 @@ class GIDRM:
             raise ValueError(f"{path}: header field 'format_version' is {header.get('format_version')!r}, expected "
                              f"{FORMAT_VERSION}")
         try:
-            m = cls(**header["params"])
+            m = cls(**{"root": "absolute", **header["params"]})  # models from before the relative root
             m.training_ = header["training"]
+            m.fps_ = float(header.get("fps", m.fps))
+            m.height_mm_ = float(header.get("height_mm", subject_height(None)))
             for name in SUBVECTORS:
                 setattr(m, f"{name}_", SubVectorModel.from_state(name, header["sub"][name], arrays))
         except KeyError as e:

@@ -16,7 +16,7 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from estimator import resampling
+from estimator import resampling, rootmotion
 from estimator.mbo import MBOParams, mbo_search
 from scenes import layout
 
@@ -40,6 +40,7 @@ class _Tracker(ABC):
         self.rng_ = np.random.default_rng(self.seed)
         self.evaluations = 0
         self.history_: list[dict] = []
+        self.y_prev_ = None  # the estimate before the last one (the constant-velocity models' memory)
 
     def step(self, observation) -> np.ndarray:
         """Estimate the pose (40,) of the next frame from its silhouettes (one mask or None per camera).
@@ -48,20 +49,33 @@ class _Tracker(ABC):
         (:meth:`_coast`) and the frame is marked ``observed: False`` in ``history_``.
         """
         self.scorer.observe(observation)
+        prev = self.y_.copy()
         if not self.scorer.valid.any():
             y = self._coast()
             self.y_ = y
             self.history_.append({"F": None, "evaluations": self.evaluations, "observed": False})
-            return y.copy()
-        return self._update()
+        else:
+            y = self._update()
+        self.y_prev_ = prev
+        return y.copy()
 
     def _coast(self) -> np.ndarray:
         """The estimate of a frame without observations: the last one (subclasses predict)."""
         return self.y_.copy()
 
     def _diffuse(self, P: np.ndarray, sigma: np.ndarray) -> np.ndarray:
-        """The random-walk dynamics of the baselines: P + N(0, diag(sigma^2)), clipped to the limits."""
-        return layout.clip_to_limits(P + self.rng_.normal(size=P.shape) * sigma)
+        """The baselines' dynamics: P + drift + N(0, diag(sigma^2)), clipped to the limits."""
+        return layout.clip_to_limits(P + self._drift() + self.rng_.normal(size=P.shape) * sigma)
+
+    def _drift(self) -> np.ndarray:
+        """The deterministic part of the baselines' motion model (40,): zero for the random walk
+        (``motion='rw'``); for constant velocity (``motion='cv'``) ``velocity_gain`` times the last
+        change of the estimate, y_t-1 - y_t-2 (yaw wrapped), zero until two estimates exist."""
+        if getattr(self, "motion", "rw") == "rw" or self.y_prev_ is None:
+            return np.zeros(layout.STATE_DIM)
+        d = self.y_ - self.y_prev_
+        d[layout.YAW] = layout.wrap_angle(d[layout.YAW])
+        return self.velocity_gain * d
 
     @abstractmethod
     def _update(self) -> np.ndarray:
@@ -77,23 +91,85 @@ class GIDRMBOTracker(_Tracker):
     """GIDRMBO (spec section 3). ``model`` is a fitted :class:`estimator.gidrm.GIDRM`.
 
     ``h_bar`` fine-tuning samples from ``N(y*, diag(sigma_fine^2))`` (eq. 23).
+
+    With a relative root (the model's default, :mod:`estimator.rootmotion`) the root search runs over
+    root *motion*: a latent point maps to the step from the previous estimate (velocity in its heading
+    frame, yaw rate, height, pitch, roll), integrated over ``1 / fps`` s (``fps``: the data's frame rate,
+    default the model's) for the scorer body's pelvis height; the linear search is centred on the latent
+    of the last step, g(motion from y_t-2 to y_t-1), and the fine-tuning samples are the free correction
+    of place and heading. At the first frame that last step is unknown: it is the root latent at the
+    training frame whose pose latent is nearest g(pose of y0) (the same gait phase).
     """
 
-    def __init__(self, model, scorer, params: MBOParams = MBOParams(), h_bar: int = 16,
-                 sigma_fine: np.ndarray | None = None, seed: int = 0):
+    def __init__(self, model, scorer, params: MBOParams = MBOParams(), h_bar: int = 8,
+                 sigma_fine: np.ndarray | None = None, seed: int = 0, fps: float | None = None,
+                 step_latent: str = "observed", h_root: int = 8, sigma_root: np.ndarray | None = None,
+                 anchor: str = "data"):
         super().__init__(scorer, seed)
+        self.step_latent, self.h_root, self.anchor = step_latent, int(h_root), anchor
+        if sigma_root is None:
+            sigma_root = np.zeros(layout.STATE_DIM)
+            sigma_root[[0, 1]], sigma_root[layout.YAW] = 15.0, 0.03
+        self.sigma_root = np.asarray(sigma_root, dtype=np.float64)
         self.model, self.params, self.h_bar = model, params, h_bar
         self.sigma_fine = default_sigma(8.0, 0.015, 0.02) if sigma_fine is None else np.asarray(sigma_fine)
+        self.fps = float(fps or getattr(model, "fps_", 30.0))
+        if not (np.isfinite(self.fps) and self.fps > 0):
+            raise ValueError(f"fps: expected a positive frame rate, got {fps}")
 
     @property
     def evaluations_per_frame(self) -> int:
-        return 2 * self.params.evaluations_per_call() - 1 + self.h_bar
+        return 2 * self.params.evaluations_per_call() - 1 + self.h_bar + self.h_root
+
+    def _refine(self, y: np.ndarray, F_y: float, n: int, sigma: np.ndarray) -> tuple[np.ndarray, float]:
+        """Best of y and n samples from N(y, diag(sigma^2)) (clipped to the limits)."""
+        samples = layout.clip_to_limits(y + self.rng_.normal(size=(n, layout.STATE_DIM)) * sigma)
+        Fs = self._score(samples)
+        j = int(np.argmax(Fs))
+        return (samples[j], float(Fs[j])) if Fs[j] > F_y else (y, F_y)
+
+    @property
+    def _relative(self) -> bool:
+        return self.model.root_.relative
+
+    @property
+    def _height_mm(self) -> float:
+        return float(self.scorer.body.skeleton.subject.standing_pelvis_height)
+
+    def init(self, y0) -> None:
+        super().init(y0)
+        if self._relative:
+            pose, root = self.model.pose_, self.model.root_
+            if self.anchor == "data":
+                i = pose.nearest_frame(self.y_[pose.slice])
+            else:
+                i = int(np.argmin(np.linalg.norm(pose.X_ - pose.transform(self.y_[pose.slice]), axis=1)))
+            i = min(i, len(root.X_) - 1)
+            self.x_step_ = root.X_[i].copy()
+            self.m_step_ = root.from_features((root.gpdm_.Y_ + root.gpdm_.mean_)[i:i + 1])[0]
+
+    def _root_step(self, root_prev: np.ndarray):
+        """f of the relative root: latent steps (m, q) -> roots (m, 6) of the next frame from ``root_prev``."""
+        h, dt, sub = self._height_mm, 1.0 / self.fps, self.model.root_
+        return lambda X: rootmotion.integrate(root_prev, np.atleast_2d(sub.inverse_transform(np.atleast_2d(X))),
+                                              dt, h)
+
+    def _observe_step(self, root_prev: np.ndarray, root_now: np.ndarray) -> None:
+        """The latent of the step just made (g of its root motion): the next linear search's centre."""
+        M = rootmotion.root_motion(np.vstack([root_prev, root_now]), self.fps, self._height_mm)[1]
+        self.m_step_ = M
+        self.x_step_ = self.model.root_.transform(M)
 
     def _coast(self) -> np.ndarray:
         """Without observations, follow the learned dynamics: x_t+1 = mean GPDM step from g(y_t),
         per sub-vector, mapped back through f (what the latent model knows of the motion)."""
         y = self.y_.copy()
         for sub in (self.model.root_, self.model.pose_):
+            if sub.relative:
+                self.x_step_ = np.atleast_2d(sub.next_latent(np.atleast_2d(self.x_step_)))[0]
+                self.m_step_ = sub.inverse_transform(self.x_step_)
+                y[sub.slice] = self._root_step(self.y_[sub.slice])(self.x_step_)[0]
+                continue
             x = np.atleast_2d(sub.transform(y[sub.slice]))
             y[sub.slice] = np.atleast_2d(sub.inverse_transform(sub.next_latent(x)))[0]
         return y
@@ -109,16 +185,22 @@ class GIDRMBOTracker(_Tracker):
                 Yfull[:, sl] = Ys
                 return self._score(Yfull)
 
-            y[sl], F_y, _ = mbo_search(objective, sub.inverse_transform, sub.transform, sub.X_, y[sl],
+            f, x_prev, info, i_star = sub.inverse_transform, None, {}, None
+            if sub.relative:
+                f, x_prev = self._root_step(self.y_[sl]), self.x_step_
+            if self.anchor == "data":
+                i_star = sub.nearest_frame(self.m_step_ if sub.relative else y[sl])
+            y[sl], F_y, _ = mbo_search(objective, f, sub.transform, sub.X_, y[sl],
                                        self.params, self.rng_, F_prev=F_y, lengths=sub.lengths_,
-                                       cyclic=sub.gpdm_.cyclic)
+                                       cyclic=sub.gpdm_.cyclic, x_prev=x_prev, info=info, i_star=i_star)
+            if sub.relative and self.step_latent == "search":
+                self.x_step_ = info["x"]
+            if sub.name == "root" and self.h_root:
+                y, F_y = self._refine(y, F_y, self.h_root, self.sigma_root)
         if self.h_bar:
-            samples = y + self.rng_.normal(size=(self.h_bar, layout.STATE_DIM)) * self.sigma_fine
-            samples = layout.clip_to_limits(samples)  # limits as for every baseline; yaw wrapped
-            Fs = self._score(samples)
-            j = int(np.argmax(Fs))
-            if Fs[j] > F_y:
-                y, F_y = samples[j], float(Fs[j])
+            y, F_y = self._refine(y, F_y, self.h_bar, self.sigma_fine)
+        if self._relative and self.step_latent == "observed":
+            self._observe_step(self.y_[layout.ROOT], y[layout.ROOT])
         self.y_ = y
         self.history_.append({"F": float(F_y), "evaluations": self.evaluations})
         return y.copy()
@@ -133,8 +215,10 @@ class ParticleFilter(_Tracker):
     """
 
     def __init__(self, scorer, n_particles: int = 150, sigma: np.ndarray | None = None, temperature: float = 2.0,
-                 estimate: str = "mean", scheme: str = "systematic", seed: int = 0):
+                 estimate: str = "mean", scheme: str = "systematic", seed: int = 0, motion: str = "rw",
+                 velocity_gain: float = 1.0):
         super().__init__(scorer, seed)
+        _set_motion(self, motion, velocity_gain)
         if estimate not in ("mean", "best"):
             raise ValueError(f"estimate: expected 'mean' or 'best', got {estimate!r}")
         self.n_particles, self.temperature, self.estimate = n_particles, temperature, estimate
@@ -157,8 +241,7 @@ class ParticleFilter(_Tracker):
         return _weighted_mean(self.particles_, np.full(len(self.particles_), 1.0 / len(self.particles_)))
 
     def _update(self) -> np.ndarray:
-        P = self.particles_ + self.rng_.normal(size=self.particles_.shape) * self.sigma
-        P = layout.clip_to_limits(P)
+        P = self._diffuse(self.particles_, self.sigma)
         F = self._score(P)
         W = resampling.normalise_log_weights(F / self.temperature)
         if self.estimate == "best":
@@ -173,6 +256,17 @@ class ParticleFilter(_Tracker):
 
 
 TRACKERS = {"gidrmbo": GIDRMBOTracker, "pf": ParticleFilter}
+MOTION_MODELS = ("rw", "cv")
+TRACKER_NAMES = ("gidrmbo", "pf", "apf", "gpf", "pf-cv", "apf-cv", "gpf-cv")  # -cv: constant velocity
+
+
+def _set_motion(tracker, motion: str, velocity_gain: float) -> None:
+    """Validate and set a baseline's motion model: 'rw' random walk, 'cv' constant velocity."""
+    if motion not in MOTION_MODELS:
+        raise ValueError(f"motion: expected one of {', '.join(MOTION_MODELS)}, got {motion!r}")
+    if not (np.isfinite(velocity_gain) and 0.0 <= velocity_gain <= 2.0):
+        raise ValueError(f"velocity_gain: expected a number in [0, 2], got {velocity_gain}")
+    tracker.motion, tracker.velocity_gain = motion, float(velocity_gain)
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -273,8 +367,9 @@ class AnnealedParticleFilter(_Tracker):
     def __init__(self, scorer, n_particles=30, layers: int = 5, sigma: np.ndarray | None = None,
                  survival: float = 0.3, diffusion: str = "geometric", shrink: float = 0.7,
                  sigma_min: np.ndarray | None = None, estimate: str = "mean", scheme: str = "systematic",
-                 seed: int = 0):
+                 seed: int = 0, motion: str = "rw", velocity_gain: float = 1.0):
         super().__init__(scorer, seed)
+        _set_motion(self, motion, velocity_gain)
         if estimate not in ("mean", "best"):
             raise ValueError(f"estimate: expected 'mean' or 'best', got {estimate!r}")
         if diffusion not in ("set", "geometric"):
@@ -315,7 +410,8 @@ class AnnealedParticleFilter(_Tracker):
             else:
                 sd = np.maximum(self.shrink * _weighted_std(P, W), self.sigma_min)
             P = P[self.resample(W, self.rng_, int(self.sizes[m]))]
-            P = layout.clip_to_limits(P + self.rng_.normal(size=P.shape) * sd)
+            drift = self._drift() if m == 0 else 0.0  # the motion model moves the first layer only
+            P = layout.clip_to_limits(P + drift + self.rng_.normal(size=P.shape) * sd)
             F = self._score(P)
             beta = annealing_beta(F, self.survival, beta_min=beta)
             W = resampling.normalise_log_weights(beta * F)
@@ -371,8 +467,10 @@ class GaussianParticleFilter(_Tracker):
     """
 
     def __init__(self, scorer, n_particles: int = 150, sigma: np.ndarray | None = None, temperature: float = 2.0,
-                 floor: np.ndarray | None = None, covariance: str = "full", seed: int = 0):
+                 floor: np.ndarray | None = None, covariance: str = "full", seed: int = 0, motion: str = "rw",
+                 velocity_gain: float = 1.0):
         super().__init__(scorer, seed)
+        _set_motion(self, motion, velocity_gain)
         if covariance not in ("full", "diag"):
             raise ValueError(f"covariance: expected 'full' or 'diag', got {covariance!r}")
         if n_particles < 2 or temperature <= 0:
@@ -391,18 +489,22 @@ class GaussianParticleFilter(_Tracker):
         self.cov_ = np.diag(self.floor ** 2)
 
     def _coast(self) -> np.ndarray:
-        """No observation: predict only (the covariance grows by the dynamics noise)."""
+        """No observation: predict only (the covariance grows by the dynamics noise, the mean moves by the
+        motion model's drift)."""
+        self.mu_ = self.mu_ + self._drift()
+        self.mu_[layout.YAW] = layout.wrap_angle(self.mu_[layout.YAW])
         self.cov_ = self.cov_ + np.diag(self.sigma ** 2)
         return self.mu_.copy()
 
     def _update(self) -> np.ndarray:
         cov = self.cov_ + np.diag(self.sigma ** 2)
         L = np.linalg.cholesky(cov)
-        P = self.mu_ + self.rng_.normal(size=(self.n_particles, layout.STATE_DIM)) @ L.T
+        mu = self.mu_ + self._drift()
+        P = mu + self.rng_.normal(size=(self.n_particles, layout.STATE_DIM)) @ L.T
         P = layout.clip_to_limits(P)
         F = self._score(P)
         W = resampling.normalise_log_weights(F / self.temperature)
-        mu, cov = weighted_gaussian(P, W, self.floor, yaw_ref=float(self.mu_[layout.YAW]))
+        mu, cov = weighted_gaussian(P, W, self.floor, yaw_ref=float(mu[layout.YAW]))
         if self.covariance == "diag":
             cov = np.diag(np.diag(cov))
         self.mu_, self.cov_, self.y_ = mu, cov, mu.copy()

@@ -123,9 +123,11 @@ def test_auto_cyclic_closes_only_sub_vectors_that_come_back():
     Y = synth_walk(100)  # gait period 20 frames, one lap of the circle = 80 frames
     lap = GIDRM(max_iter=5).fit(Y[:80])
     assert lap.root_.gpdm_.cyclic and lap.pose_.gpdm_.cyclic
-    cycles = GIDRM(max_iter=5).fit(Y[:60])  # whole gait cycles, but 3/4 of a lap
+    cycles = GIDRM(max_iter=5, root="absolute").fit(Y[:60])  # whole gait cycles, but 3/4 of a lap
     assert cycles.pose_.gpdm_.cyclic and not cycles.root_.gpdm_.cyclic
-    ragged = GIDRM(max_iter=5).fit(Y[:70])
+    # as motion (velocity in the heading frame, turn rate) the same 3/4 lap comes back: its root ring closes
+    assert GIDRM(max_iter=5).fit(Y[:60]).root_.gpdm_.cyclic
+    ragged = GIDRM(max_iter=5, root="absolute").fit(Y[:70])
     assert not ragged.pose_.gpdm_.cyclic and not ragged.root_.gpdm_.cyclic
     forced = GIDRM(max_iter=5, cyclic="none").fit(Y[:80])
     assert not forced.pose_.gpdm_.cyclic
@@ -145,10 +147,16 @@ def test_cli_train_and_plot_latent(tmp_path, capsys):
     motion = tmp_path / "walk.npz"
     Motion(synth_walk(120), 30.0, source="synth-walk").save(motion)
     model = tmp_path / "model.npz"
-    assert main(["train", "--motion", str(motion), "--window", "0:80", "--max-iter", "30", "--quiet",
+    assert main(["train", "--motion", str(motion), "--window", "0:80", "--max-iter", "30", "--quiet", "--whole",
                  "--out", str(model)]) == 0
     m = GIDRM.load(model)
     assert len(m.pose_.X_) == 80 and m.training_[0]["source"] == "synth-walk[0:80]"
+    assert m.root_.mode == "relative" and m.fps_ == 30.0
+    # by default every source is cut into whole gait cycles (period 20 frames), one training sequence each
+    assert main(["train", "--motion", str(motion), "--motion", str(motion), "--window", "0:80", "--max-iter", "30",
+                 "--quiet", "--out", str(model)]) == 0
+    m = GIDRM.load(model)
+    assert len(m.pose_.lengths_) >= 4 and all(abs(n - 20) <= 3 for n in m.pose_.lengths_), m.pose_.lengths_
     png = tmp_path / "lat.png"
     assert main(["plot-latent", str(model), "--project", str(motion), "--window", "80:120", "--out", str(png)]) == 0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20000
@@ -191,8 +199,29 @@ def real_walk():
     W = Y[start:stop]
     train = np.arange(0, len(W), stride)
     held = np.setdiff1d(np.arange(len(W)), train)
-    model = GIDRM(max_iter=300).fit(Motion(W[train], motion.fps / stride, source="long_walk1"))
+    # the paper's absolute root: these tests are about the GPDM and the back-mapping (see the relative test)
+    model = GIDRM(max_iter=300, root="absolute").fit(Motion(W[train], motion.fps / stride, source="long_walk1"))
     return model, W[train], W[held], Skeleton.from_subject(motion.subject)
+
+
+def test_real_walk_relative_root_reconstructs_a_held_out_sequence(real_walk):
+    """The relative root: f(g(y)) of a held-out 30 Hz sequence (between the training frames) integrated
+    from its first frame stays near the true path, and its pose part matches the absolute model's."""
+    model_abs, Ytr, _, skel = real_walk
+    path = shared_data() / WALK
+    from scenes.importers import load_deepmimic
+
+    Y = load_deepmimic(path).poses
+    start, stop = cycle_window(Y, cycles=1, search=(1500, 1650), stride=4)
+    held = Y[start + 2:stop:4]  # 30 Hz, half a frame after each training frame
+    model = GIDRM(max_iter=300).fit(Motion(Ytr, 30.0, source="long_walk1"))
+    assert model.root_.relative and model.root_.gpdm_.cyclic  # one cycle of motion comes back
+    R = model.reconstruct(held)
+    err = np.linalg.norm(markers(R, skel) - markers(held, skel), axis=2).mean(axis=1)
+    drift = np.linalg.norm(R[:, :2] - held[:, :2], axis=1)
+    print(f"relative root, held-out cycle: marker error mean {err.mean():.1f} max {err.max():.1f} mm, "
+          f"root drift at the end {drift[-1]:.0f} mm over {len(held)} frames")
+    assert err.mean() < 40 and drift.max() < 100
 
 
 def test_real_walk_pose_ring_closed_and_root_smooth(real_walk):

@@ -19,7 +19,8 @@ from tqdm.auto import tqdm
 from estimator import metrics
 from estimator.gidrm import GIDRM
 from estimator.mbo import MBOParams
-from estimator.trackers import AnnealedParticleFilter, GaussianParticleFilter, GIDRMBOTracker, ParticleFilter, layer_sizes
+from estimator.trackers import (TRACKER_NAMES, AnnealedParticleFilter, GaussianParticleFilter, GIDRMBOTracker,
+                                ParticleFilter, layer_sizes)
 from scenes import body as body_mod
 from scenes import layout
 from scenes.jsonio import read_json
@@ -29,17 +30,22 @@ from tools.dataset import open_dataset
 from tools.sources import parse_window
 
 
-def make_tracker(name: str, scorer, model: GIDRM | None, budget: int | None = None, seed: int = 0, **opts):
-    """A tracker by name: gidrmbo, pf, apf or gpf. ``budget`` (objective evaluations per frame, default
+def make_tracker(name: str, scorer, model: GIDRM | None, budget: int | None = None, seed: int = 0,
+                 fps: float | None = None, **opts):
+    """A tracker by name (:data:`TRACKER_NAMES`): gidrmbo, pf, apf or gpf; ``-cv`` names the baselines
+    with a constant-velocity motion model instead of the random walk. ``budget`` (objective evaluations per frame, default
     150) sizes the baselines so that they run at the same budget as GIDRMBO: pf and gpf draw ``budget``
     particles, apf spreads exactly ``budget`` over its layers (``layers`` in ``opts``, default 5)."""
     if budget is not None and int(budget) < 2:
         raise ValueError(f"--budget: expected at least 2 objective evaluations per frame, got {budget}")
     budget = 150 if budget is None else int(budget)
+    if name in ("pf-cv", "apf-cv", "gpf-cv"):  # the baselines with a constant-velocity motion model
+        name, opts = name[:-3], {"motion": "cv", **opts}
     if name == "gidrmbo":
         if model is None:
             raise ValueError("--model: the gidrmbo tracker needs a trained GIDRM model (gidrmbo train)")
-        return GIDRMBOTracker(model, scorer, params=MBOParams(**opts), seed=seed)
+        tk = {k: opts.pop(k) for k in ("h_bar", "sigma_fine", "step_latent", "h_root", "sigma_root", "anchor") if k in opts}
+        return GIDRMBOTracker(model, scorer, params=MBOParams(**opts), seed=seed, fps=fps, **tk)
     if name == "pf":
         return ParticleFilter(scorer, n_particles=budget, seed=seed, **opts)
     if name == "apf":
@@ -48,7 +54,7 @@ def make_tracker(name: str, scorer, model: GIDRM | None, budget: int | None = No
                                       seed=seed, **opts)
     if name == "gpf":
         return GaussianParticleFilter(scorer, n_particles=budget, seed=seed, **opts)
-    raise ValueError(f"--tracker: unknown tracker {name!r}; expected one of gidrmbo, pf, apf, gpf")
+    raise ValueError(f"--tracker: unknown tracker {name!r}; expected one of {', '.join(TRACKER_NAMES)}")
 
 
 def track(dataset, tracker, start: int, stop: int, skeleton: Skeleton, progress: bool = True,
@@ -154,7 +160,7 @@ def run_estimation(dataset_dir, out, tracker: str = "gidrmbo", model_path=None, 
     with Scorer(body, ds.cameras, resolution=resolution, backend=backend) as scorer:
         if budget is None and tracker != "gidrmbo":
             budget = GIDRMBOTracker(model, scorer).evaluations_per_frame if model else 150
-        trk = make_tracker(tracker, scorer, model, budget=budget, seed=seed)
+        trk = make_tracker(tracker, scorer, model, budget=budget, seed=seed, fps=ds.fps)
         result = track(ds, trk, start, stop, body.skeleton, progress=progress)
         backend_name = scorer.backend_name
     settings = {"dataset": str(dataset_dir), "tracker": tracker, "model": str(model_path) if model_path else None,

@@ -1,4 +1,4 @@
-"""`gidrmbo train`: fit a GIDRM (GPDM + OLS back-mapping per sub-vector) to a motion and save it."""
+"""`gidrmbo train`: fit a GIDRM (GPDM + OLS back-mapping per sub-vector) to one or more motions and save it."""
 from __future__ import annotations
 
 import time
@@ -26,60 +26,70 @@ def resolve_motion(motion: str | None = None, scene: str | None = None, fps: flo
 
 
 def run(args) -> int:
-    from estimator.gidrm import GIDRM
+    from tools.training import DEFAULT_MAX_FRAMES, train_model
 
-    m = resolve_motion(args.motion, args.scene, args.fps, args.frames, args.subject, args.seed, args.window)
-    if args.cycles is not None and args.cycles < 1:
-        raise ValueError(f"--cycles: expected a positive number of gait cycles, got {args.cycles}")
-    if args.cycles:
-        from estimator.gidrm import cycle_window, gait_period
-
-        P = gait_period(m.poses)
-        start, stop = cycle_window(m.poses, cycles=args.cycles, search=(0, min(P, len(m) - 1)), period=P)
-        m = m.window(start, stop)
-        if not args.quiet:
-            print(f"--cycles {args.cycles}: gait period {P} frames, training window [{start}, {stop}) of the selection")
-    if len(m) < 10:
-        raise ValueError(f"--window: need at least 10 training frames, got {len(m)}")
-    model = GIDRM(max_iter=args.max_iter, balanced=not args.unbalanced, rel_epsilon=args.rel_epsilon,
-                  width_scale=args.width_scale, cyclic=args.cyclic, seed=args.seed, verbose=not args.quiet)
+    if not args.motion and not args.scene:
+        raise ValueError("give at least one --motion FILE or --scene NAME")
+    if not (args.fps > 0):
+        raise ValueError(f"--fps: expected a positive frame rate, got {args.fps}")
+    sources = [resolve_motion(motion=f, fps=args.fps, subject=args.subject, window=args.window)
+               for f in args.motion or []]
+    sources += [resolve_motion(scene=s, fps=args.fps, frames=args.frames, subject=args.subject, seed=args.seed,
+                               window=args.window) for s in args.scene or []]
+    params = dict(max_iter=args.max_iter, balanced=not args.unbalanced, rel_epsilon=args.rel_epsilon,
+                  width_scale=args.width_scale, seed=args.seed, root=args.root)
+    if args.cyclic is not None:
+        params["cyclic"] = args.cyclic
     t0 = time.perf_counter()
-    model.fit(m)
+    max_frames = DEFAULT_MAX_FRAMES if args.max_frames is None else (args.max_frames or None)
+    model = train_model(sources, fps=args.fps, cycles=args.cycles, max_frames=max_frames,
+                        split=not args.whole, progress=not args.quiet, **params)
     dt = time.perf_counter() - t0
     model.save(args.out)
     if not args.quiet:
+        n = int(sum(model.pose_.lengths_))
+        print(f"{len(sources)} source(s) -> {len(model.training_)} training sequence(s), {n} frames at {model.fps_:g} fps")
         for sub in (model.root_, model.pose_):
             bm = sub.backmap_
-            print(f"{sub.name}: cyclic={sub.gpdm_.cyclic} N={len(sub.X_)} D={sub.gpdm_.Y_.shape[1]} "
-                  f"iterations={sub.gpdm_.n_iter_} "
+            print(f"{sub.name}: {sub.mode if sub.name == 'root' else 'joint angles'}, cyclic={sub.gpdm_.cyclic} "
+                  f"N={len(sub.X_)} D={sub.gpdm_.Y_.shape[1]} iterations={sub.gpdm_.n_iter_} "
                   f"back-map N_k={bm.n_centres_} mse={bm.mse_:.3g} (epsilon {bm.epsilon_:.3g})")
-        print(f"fitted {len(m)} frames of {m.source} at {m.fps:g} fps in {dt:.1f} s -> {args.out}")
+        print(f"fitted in {dt:.1f} s -> {args.out}")
     return 0
 
 
 def register(sub) -> None:
-    p = sub.add_parser("train", help="fit a GIDRM (GPDM + OLS back-mapping per sub-vector) to a motion",
-                       description="Fit one GPDM and one OLS back-mapping per sub-vector (root 0:6, pose 6:40) "
-                                   "to the training frames and save the model as one .npz.")
-    src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--motion", metavar="FILE", help="motion file: gidrmbo .npz or DeepMimic .txt/.json")
-    src.add_argument("--scene", metavar="NAME", help="synthetic scene name (e.g. walk-loop, jog-loop)")
-    p.add_argument("--window", metavar="START:STOP", help="training frames [START, STOP) after resampling; "
-                   "choose a whole number of gait cycles for a closed ring")
-    p.add_argument("--cycles", type=int, help="train on this many whole gait cycles inside the selection: the "
-                   "window (starting within the first period) whose pose comes back closest to where it began")
-    p.add_argument("--fps", type=float, help="resample the motion to this frame rate first")
+    p = sub.add_parser("train", help="fit a GIDRM (GPDM + OLS back-mapping per sub-vector) to one or more motions",
+                       description="Fit one GPDM and one OLS back-mapping per sub-vector (root 0:6, pose 6:40) to "
+                                   "the whole gait cycles of every source, each cycle one training sequence, and "
+                                   "save the model as one .npz. Sources may be repeated and mixed.")
+    p.add_argument("--motion", metavar="FILE", action="append",
+                   help="motion file: gidrmbo .npz, DeepMimic .txt/.json or BVH (repeat for several takes)")
+    p.add_argument("--scene", metavar="NAME", action="append",
+                   help="built-in scene or trial (e.g. walk-loop, walk-train, jog-train; repeatable)")
+    p.add_argument("--window", metavar="START:STOP", help="frames [START, STOP) of every source, after resampling")
+    p.add_argument("--cycles", type=int, default=1,
+                   help="gait cycles per training sequence (default 1: each source cut into consecutive whole cycles)")
+    p.add_argument("--whole", action="store_true", help="train on each source as one sequence, not cut into cycles")
+    p.add_argument("--max-frames", type=int, default=None,
+                   help="at most this many training frames in all, whole cycles spread evenly over every source "
+                        "(default: tools.training.DEFAULT_MAX_FRAMES; 0: no limit)")
+    p.add_argument("--fps", type=float, default=30.0, help="resample every source to this frame rate (default 30; "
+                                                           "track data at the same rate)")
     p.add_argument("--frames", type=int, help="frames to generate for --scene (default: the scene's own)")
-    p.add_argument("--subject", default="S1", help="subject for --scene or DeepMimic imports (default S1)")
+    p.add_argument("--subject", default="S1", help="subject for --scene and imported takes (default S1)")
+    p.add_argument("--root", choices=("relative", "absolute"), default="relative",
+                   help="relative (default): the root as motion in the body's heading frame, independent of where "
+                        "the person walks; absolute: the paper's world position and heading")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--max-iter", type=int, default=300, help="L-BFGS-B iterations per GPDM (default 300)")
     p.add_argument("--rel-epsilon", type=float, default=1e-3,
                    help="back-mapping stop: training MSE below this times the latent variance (default 1e-3)")
     p.add_argument("--width-scale", type=float, default=1.0,
                    help="RBF width as a multiple of the median pairwise feature distance (default 1.0)")
-    p.add_argument("--cyclic", choices=("auto", "none", "pose", "root", "both"), default="auto",
-                   help="sub-vectors trained as one closed cycle; auto (default): each sub-vector whose window "
-                        "comes back to its first frame within 3 median frame steps")
+    p.add_argument("--cyclic", choices=("auto", "none", "pose", "root", "both"), default=None,
+                   help="sub-vectors trained as closed cycles (default: both when cut into cycles, else auto: each "
+                        "sub-vector whose sequences come back to their first frame within 3 median steps)")
     p.add_argument("--unbalanced", action="store_true", help="plain GPDM (dynamics term not weighted by D/q)")
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--out", required=True, metavar="MODEL", help="output model .npz")
