@@ -283,7 +283,10 @@ class GIDRM:
         for name in SUBVECTORS:
             sub = SubVectorModel(name, self.lever_mm, self.root)
             if sub.relative:
-                parts = [rootmotion.root_motion(s[:, sub.slice], self.fps_, h) for s, h in zip(seqs, heights)]
+                # rounded to 1e-10 (pelvis heights, rad): a rigidly moved or turned take differs from the
+                # original by 1e-14 of rounding, which the fit would otherwise amplify into another optimum
+                parts = [np.round(rootmotion.root_motion(s[:, sub.slice], self.fps_, h), 10)
+                         for s, h in zip(seqs, heights)]
             else:
                 parts = [s[:, sub.slice] for s in seqs]
             if self.cyclic == "auto":
