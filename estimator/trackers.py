@@ -75,6 +75,8 @@ class _Tracker(ABC):
             return np.zeros(layout.STATE_DIM)
         d = self.y_ - self.y_prev_
         d[layout.YAW] = layout.wrap_angle(d[layout.YAW])
+        if self.velocity_dofs == "root":
+            d[6:] = 0.0
         return self.velocity_gain * d
 
     @abstractmethod
@@ -104,9 +106,9 @@ class GIDRMBOTracker(_Tracker):
     def __init__(self, model, scorer, params: MBOParams = MBOParams(), h_bar: int = 8,
                  sigma_fine: np.ndarray | None = None, seed: int = 0, fps: float | None = None,
                  step_latent: str = "observed", h_root: int = 8, sigma_root: np.ndarray | None = None,
-                 anchor: str = "data"):
+                 anchor: str = "data", cv_root: bool = False):
         super().__init__(scorer, seed)
-        self.step_latent, self.h_root, self.anchor = step_latent, int(h_root), anchor
+        self.step_latent, self.h_root, self.anchor, self.cv_root = step_latent, int(h_root), anchor, bool(cv_root)
         if sigma_root is None:
             sigma_root = np.zeros(layout.STATE_DIM)
             sigma_root[[0, 1]], sigma_root[layout.YAW] = 15.0, 0.03
@@ -124,6 +126,22 @@ class GIDRMBOTracker(_Tracker):
     def _refine(self, y: np.ndarray, F_y: float, n: int, sigma: np.ndarray) -> tuple[np.ndarray, float]:
         """Best of y and n samples from N(y, diag(sigma^2)) (clipped to the limits)."""
         samples = layout.clip_to_limits(y + self.rng_.normal(size=(n, layout.STATE_DIM)) * sigma)
+        Fs = self._score(samples)
+        j = int(np.argmax(Fs))
+        return (samples[j], float(Fs[j])) if Fs[j] > F_y else (y, F_y)
+
+    def _refine_root(self, y: np.ndarray, F_y: float) -> tuple[np.ndarray, float]:
+        """The free correction of place and heading after the root search: ``h_root`` samples of the root
+        position (x, y) and yaw around the search's result; with a relative root and ``cv_root``, half of
+        them around the constant-velocity prediction instead (the last step repeated), which follows a
+        speed or turn the training motion does not have."""
+        if not (self._relative and self.cv_root) or self.h_root < 2:
+            return self._refine(y, F_y, self.h_root, self.sigma_root)
+        y_cv = y.copy()
+        y_cv[layout.ROOT] = rootmotion.integrate(self.y_[layout.ROOT], self.m_step_, 1.0 / self.fps, self._height_mm)
+        k = self.h_root // 2
+        centres = np.vstack([np.repeat(y[None], self.h_root - k, axis=0), np.repeat(y_cv[None], k, axis=0)])
+        samples = layout.clip_to_limits(centres + self.rng_.normal(size=centres.shape) * self.sigma_root)
         Fs = self._score(samples)
         j = int(np.argmax(Fs))
         return (samples[j], float(Fs[j])) if Fs[j] > F_y else (y, F_y)
@@ -196,7 +214,7 @@ class GIDRMBOTracker(_Tracker):
             if sub.relative and self.step_latent == "search":
                 self.x_step_ = info["x"]
             if sub.name == "root" and self.h_root:
-                y, F_y = self._refine(y, F_y, self.h_root, self.sigma_root)
+                y, F_y = self._refine_root(y, F_y)
         if self.h_bar:
             y, F_y = self._refine(y, F_y, self.h_bar, self.sigma_fine)
         if self._relative and self.step_latent == "observed":
@@ -216,9 +234,9 @@ class ParticleFilter(_Tracker):
 
     def __init__(self, scorer, n_particles: int = 150, sigma: np.ndarray | None = None, temperature: float = 2.0,
                  estimate: str = "mean", scheme: str = "systematic", seed: int = 0, motion: str = "rw",
-                 velocity_gain: float = 1.0):
+                 velocity_gain: float = 1.0, velocity_dofs: str = "all"):
         super().__init__(scorer, seed)
-        _set_motion(self, motion, velocity_gain)
+        _set_motion(self, motion, velocity_gain, velocity_dofs)
         if estimate not in ("mean", "best"):
             raise ValueError(f"estimate: expected 'mean' or 'best', got {estimate!r}")
         self.n_particles, self.temperature, self.estimate = n_particles, temperature, estimate
@@ -260,13 +278,16 @@ MOTION_MODELS = ("rw", "cv")
 TRACKER_NAMES = ("gidrmbo", "pf", "apf", "gpf", "pf-cv", "apf-cv", "gpf-cv")  # -cv: constant velocity
 
 
-def _set_motion(tracker, motion: str, velocity_gain: float) -> None:
+def _set_motion(tracker, motion: str, velocity_gain: float, velocity_dofs: str = "all") -> None:
     """Validate and set a baseline's motion model: 'rw' random walk, 'cv' constant velocity."""
     if motion not in MOTION_MODELS:
         raise ValueError(f"motion: expected one of {', '.join(MOTION_MODELS)}, got {motion!r}")
     if not (np.isfinite(velocity_gain) and 0.0 <= velocity_gain <= 2.0):
         raise ValueError(f"velocity_gain: expected a number in [0, 2], got {velocity_gain}")
     tracker.motion, tracker.velocity_gain = motion, float(velocity_gain)
+    if velocity_dofs not in ("all", "root"):
+        raise ValueError(f"velocity_dofs: expected 'all' or 'root', got {velocity_dofs!r}")
+    tracker.velocity_dofs = velocity_dofs
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -367,9 +388,9 @@ class AnnealedParticleFilter(_Tracker):
     def __init__(self, scorer, n_particles=30, layers: int = 5, sigma: np.ndarray | None = None,
                  survival: float = 0.3, diffusion: str = "geometric", shrink: float = 0.7,
                  sigma_min: np.ndarray | None = None, estimate: str = "mean", scheme: str = "systematic",
-                 seed: int = 0, motion: str = "rw", velocity_gain: float = 1.0):
+                 seed: int = 0, motion: str = "rw", velocity_gain: float = 1.0, velocity_dofs: str = "all"):
         super().__init__(scorer, seed)
-        _set_motion(self, motion, velocity_gain)
+        _set_motion(self, motion, velocity_gain, velocity_dofs)
         if estimate not in ("mean", "best"):
             raise ValueError(f"estimate: expected 'mean' or 'best', got {estimate!r}")
         if diffusion not in ("set", "geometric"):
@@ -468,9 +489,9 @@ class GaussianParticleFilter(_Tracker):
 
     def __init__(self, scorer, n_particles: int = 150, sigma: np.ndarray | None = None, temperature: float = 2.0,
                  floor: np.ndarray | None = None, covariance: str = "full", seed: int = 0, motion: str = "rw",
-                 velocity_gain: float = 1.0):
+                 velocity_gain: float = 1.0, velocity_dofs: str = "all"):
         super().__init__(scorer, seed)
-        _set_motion(self, motion, velocity_gain)
+        _set_motion(self, motion, velocity_gain, velocity_dofs)
         if covariance not in ("full", "diag"):
             raise ValueError(f"covariance: expected 'full' or 'diag', got {covariance!r}")
         if n_particles < 2 or temperature <= 0:

@@ -40,11 +40,14 @@ def make_tracker(name: str, scorer, model: GIDRM | None, budget: int | None = No
         raise ValueError(f"--budget: expected at least 2 objective evaluations per frame, got {budget}")
     budget = 150 if budget is None else int(budget)
     if name in ("pf-cv", "apf-cv", "gpf-cv"):  # the baselines with a constant-velocity motion model
-        name, opts = name[:-3], {"motion": "cv", **opts}
+        # constant velocity of the root (place and heading) at gain 0.5: measured on walk-1 and walk-3 (PF,
+        # seed 0) against 1.0 of every DOF (278 / - mm: joint velocities of noisy estimates overshoot), 0.3 of
+        # every DOF (120 / 92), 1.0 of the root (120 / 113) and 0.5 of the root (129 / 90); the random walk 115 / -
+        name, opts = name[:-3], {"motion": "cv", "velocity_dofs": "root", "velocity_gain": 0.5, **opts}
     if name == "gidrmbo":
         if model is None:
             raise ValueError("--model: the gidrmbo tracker needs a trained GIDRM model (gidrmbo train)")
-        tk = {k: opts.pop(k) for k in ("h_bar", "sigma_fine", "step_latent", "h_root", "sigma_root", "anchor") if k in opts}
+        tk = {k: opts.pop(k) for k in ("h_bar", "sigma_fine", "step_latent", "h_root", "sigma_root", "anchor", "cv_root") if k in opts}
         return GIDRMBOTracker(model, scorer, params=MBOParams(**opts), seed=seed, fps=fps, **tk)
     if name == "pf":
         return ParticleFilter(scorer, n_particles=budget, seed=seed, **opts)
