@@ -131,12 +131,14 @@ def test_constant_velocity_baselines_keep_moving_at_the_last_velocity(name):
     y0[2] = 900.0
     v = np.zeros(40)
     v[0], v[layout.YAW] = 40.0, 0.02
-    for motion, expect in (("cv", 1.0), ("rw", 0.0)):
+    for motion in ("cv", "rw"):
         trk = make_tracker(name if motion == "rw" else f"{name}-cv", _FlatScorer(), None, budget=400, seed=0)
+        expect = trk.velocity_gain if motion == "cv" else 0.0
+        assert trk.motion == motion and (motion == "rw" or expect > 0)
         trk.init(y0)
         trk.y_prev_, trk.y_ = y0 - v, y0.copy()  # as if it had just moved by v
         y = trk._update()
-        assert y[0] == pytest.approx(expect * 40.0, abs=8.0), (name, motion, y[0])
-        assert y[layout.YAW] == pytest.approx(expect * 0.02, abs=0.01)
+        assert y[0] == pytest.approx(expect * 40.0, abs=6.0), (name, motion, y[0])
+        assert y[layout.YAW] == pytest.approx(expect * 0.02, abs=0.006)
     with pytest.raises(ValueError, match="motion"):
         make_tracker(name, _FlatScorer(), None, motion="ballistic")
