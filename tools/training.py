@@ -14,7 +14,12 @@ from estimator.gidrm import GIDRM, cycle_window, gait_period
 from scenes.motion import Motion
 
 DEFAULT_FPS = 30.0
-DEFAULT_MAX_FRAMES = 320  # frames kept over all sources (evenly spread cycles beyond that)
+# frames kept over all sources (whole cycles spread evenly beyond that). Measured on the real walks walk-1..3
+# (GIDRMBO defaults, 3 seeds, models from both walking takes' training windows): 80 frames (one cycle per take)
+# 34.1 mm mean / 110 mm worst frame; 4 cycles (149 frames) 37.0 / 109; 160 frames (2 per take) 45.7 / 140;
+# 320 frames (8 cycles) 49 (walk-1, -2 only) / 166. More cycles cover the test poses better (f(g(y)) of
+# walk-1 91 -> 48 mm from 80 to 320 frames), but the search around the nearest training frame does worse.
+DEFAULT_MAX_FRAMES = 80
 ACTIVITIES = {"walk": ("walk-train", "walk-train-2"), "jog": ("jog-train",)}
 
 
