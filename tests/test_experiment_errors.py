@@ -19,9 +19,10 @@ needs_dm = pytest.mark.skipif(SHARED is None or not (SHARED / "motions" / "deepm
 
 @pytest.mark.parametrize("target", [15, 16, 50, 100, 149, 200, 500, 1000, 2000])
 def test_gidrmbo_params_meet_every_budget_exactly(target):
-    p, h, exact = xe.gidrmbo_params_for_budget(target)
-    assert exact == target == xe.gidrmbo_budget(p, h)
-    assert p.n_lns >= 1 and p.rounds >= 1 and h >= 0
+    p, fine, exact = xe.gidrmbo_params_for_budget(target)
+    assert exact == target == xe.gidrmbo_budget(p, fine)
+    assert p.n_lns >= 1 and p.rounds >= 1 and set(fine) == set(xe.fine_defaults())
+    assert all(v >= 0 for v in fine.values())
 
 
 def test_gidrmbo_params_at_the_default_budget_are_the_defaults():
@@ -30,8 +31,7 @@ def test_gidrmbo_params_at_the_default_budget_are_the_defaults():
     B = xe.default_budget()
     p, h, exact = xe.gidrmbo_params_for_budget(B)
     assert exact == B
-    if B == 149:  # the documented defaults: n_ls 3, 16 samples x 3 rounds, h_bar 16
-        assert (p, h) == (MBOParams(), 16)
+    assert (p, h) == (MBOParams(), xe.fine_defaults())  # the defaults themselves
 
 
 def test_gidrmbo_budget_below_the_minimum_is_refused():
@@ -101,6 +101,15 @@ def test_quick_run_writes_consistent_outputs_and_resumes(tmp_path, capsys):
             e = np.asarray(doc["errors_mm"])
             assert len(e) == 11 and e[0] < 1e-6 and np.isfinite(e).all() and (e[1:] > 0).all()
             assert abs(e[1:].mean() - r["mean_mm"]) < 1e-9
+    # the mirrored-truth error is measured the way the run's own error was
+    r = rows[0]
+    spec = next(sp for sp in xe.plan(xe.validate(xe.Settings.quick_settings(out)),
+                                     {(t, "S1"): (next(out.glob(f"data/{t}_S1_*")), None) for t in ("walk-1", "jog-1")},
+                                     {k: (next(out.glob(f"models/{k}_*.npz")), None) for k in ("walk", "jog")},
+                                     ["S1"])
+                if sp.path == r["runs"][0])
+    m = xe.run_metrics(spec)
+    assert np.allclose(m["recheck"], m["errors"], atol=1e-6)
     # the budget sweep: every tracker at 50 and 100 (and the equal budget) on walk-1 S1, measured exactly
     br = res["budget_rows"]
     assert {(r["tracker"], r["budget"]) for r in br} >= {(k, b) for k in trackers for b in (50, 100)}
@@ -123,3 +132,18 @@ def test_quick_run_writes_consistent_outputs_and_resumes(tmp_path, capsys):
     assert [p.stat().st_mtime_ns for p in models] == model_mtimes
     assert [p.stat().st_mtime_ns for p in out.glob("data/*/metadata.json")] == data_mtimes
     assert xe.table_json(res2) == xe.table_json(res)
+    # a run that other code made is reused with a note, and recomputed (alone) with --rerun-stale
+    stale = runs[0]
+    doc = json.loads(stale.read_text())
+    doc["settings"]["code"] = "other"
+    stale.write_text(json.dumps(doc))
+    mtimes = [p.stat().st_mtime_ns for p in runs]
+    assert main(["experiment", "errors", "--quick", "--out", str(out), "--quiet"]) == 0
+    res3 = json.loads((out / "results.json").read_text())
+    assert res3["timing_s"]["runs_computed"] == 0 and any("other code" in n for n in res3["notes"])
+    assert main(["experiment", "errors", "--quick", "--out", str(out), "--quiet", "--rerun-stale"]) == 0
+    res4 = json.loads((out / "results.json").read_text())
+    assert res4["timing_s"]["runs_computed"] == 1 and not any("other code" in n for n in res4["notes"])
+    after = [p.stat().st_mtime_ns for p in runs]
+    assert after[0] != mtimes[0] and after[1:] == mtimes[1:]
+    assert [p.stat().st_mtime_ns for p in models] == model_mtimes

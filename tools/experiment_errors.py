@@ -75,6 +75,7 @@ class Settings:
     progress: bool = True
     quick: bool = False
     model_opts: dict = field(default_factory=dict)  # extra train_model arguments (e.g. max_frames, max_iter)
+    rerun_stale: bool = False  # recompute runs and models that other code made (see code_fingerprint)
 
     @classmethod
     def quick_settings(cls, out, **kw) -> "Settings":
@@ -97,6 +98,33 @@ def cv_available() -> bool:
 
 def available_trackers() -> tuple:
     return BASE_TRACKERS + (CV_TRACKERS if cv_available() else ())
+
+
+def _named_cv() -> bool:
+    """True when tools.experiments.make_tracker knows the -cv names itself (with its measured settings)."""
+    try:
+        from estimator.trackers import TRACKER_NAMES
+    except ImportError:
+        return False
+    return all(t in TRACKER_NAMES for t in CV_TRACKERS)
+
+
+# sources whose code decides a run's numbers (a run records their fingerprint; --rerun-stale redoes
+# runs and models made by other code)
+CODE_GLOBS = ("estimator/*.py", "render/*.py", "render/backends/*.py", "render/shaders/*", "tools/experiments.py",
+              "tools/training.py", "scenes/*.py")
+
+
+def code_fingerprint() -> str:
+    """sha256 (first 16 hex digits) of the sources that decide the numbers (:data:`CODE_GLOBS`)."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for pattern in CODE_GLOBS:
+        for f in sorted(root.glob(pattern)):
+            if f.is_file():
+                h.update(str(f.relative_to(root)).encode())
+                h.update(f.read_bytes())
+    return h.hexdigest()[:16]
 
 
 def _split(text: str, option: str) -> list[str]:
@@ -182,21 +210,48 @@ def validate(s: Settings) -> Settings:
 
 
 # --- GIDRMBO at a budget ---------------------------------------------------------------------------------
-def gidrmbo_budget(params, h_bar: int) -> int:
-    """Objective evaluations per frame of GIDRMBO with ``params`` and ``h_bar`` fine-tuning samples."""
+FINE_KEYS = ("h_bar", "h_root")  # GIDRMBOTracker's fine-tuning sample counts (those its constructor takes)
+
+
+def fine_defaults() -> dict:
+    """GIDRMBOTracker's default fine-tuning sample counts, e.g. {"h_bar": 8, "h_root": 8}."""
     from estimator.trackers import GIDRMBOTracker
 
-    return int(GIDRMBOTracker(None, None, params=params, h_bar=h_bar).evaluations_per_frame)
+    sig = inspect.signature(GIDRMBOTracker.__init__).parameters
+    return {k: int(sig[k].default) for k in FINE_KEYS if k in sig}
+
+
+def gidrmbo_budget(params, fine: dict) -> int:
+    """Objective evaluations per frame of GIDRMBO with ``params`` and ``fine`` (fine-tuning sample
+    counts, keys of :func:`fine_defaults`), as ``GIDRMBOTracker.evaluations_per_frame`` counts them."""
+    from estimator.trackers import GIDRMBOTracker
+
+    return int(GIDRMBOTracker(None, None, params=params, **fine).evaluations_per_frame)
+
+
+def _split_fine(total: int, defaults: dict) -> dict:
+    """``total`` fine-tuning samples shared like the defaults (largest remainder)."""
+    keys = list(defaults)
+    if not keys:
+        return {}
+    w = np.array([defaults[k] for k in keys], dtype=float)
+    w = np.full(len(keys), 1.0 / len(keys)) if w.sum() == 0 else w / w.sum()
+    n = np.floor(total * w).astype(int)
+    for i in np.argsort(-(total * w - n))[: total - int(n.sum())]:
+        n[i] += 1
+    return {k: int(v) for k, v in zip(keys, n)}
 
 
 def gidrmbo_params_for_budget(target: int):
-    """(MBOParams, h_bar, exact budget) for about ``target`` evaluations per frame.
+    """(MBOParams, fine, exact budget) for about ``target`` evaluations per frame; ``fine`` holds the
+    fine-tuning sample counts (``h_bar``, and ``h_root`` where the tracker has it).
 
-    Keeps the shape of the defaults (149 evaluations: n_ls 3, 16 samples x 3 rounds, h_bar 16): the
+    Keeps the shape of the defaults (n_ls 3, 16 samples x 3 rounds, and the default fine-tuning): the
     linear search keeps n_ls = 3 unless it would take more than half the budget (then fewer interior
-    points), h_bar is ~16/149 of the budget, and the rest goes to the Boltzmann rounds, 3 of them
-    (fewer when a round would get fewer than 4 samples); h_bar absorbs the remainder, so every target
-    from :data:`MIN_GIDRMBO_BUDGET` up is met exactly. The budget is counted by
+    points), the fine-tuning gets the defaults' share of the budget (split between its kinds as the
+    defaults are), and the rest goes to the Boltzmann rounds, 3 of them (fewer when a round would get
+    fewer than 4 samples); the fine-tuning absorbs the remainder, so every target from
+    :data:`MIN_GIDRMBO_BUDGET` up is met exactly. The budget is counted by
     ``GIDRMBOTracker.evaluations_per_frame`` itself.
     """
     from estimator.mbo import MBOParams
@@ -206,27 +261,29 @@ def gidrmbo_params_for_budget(target: int):
         raise ValueError(f"--budgets: GIDRMBO needs at least {MIN_GIDRMBO_BUDGET} evaluations per frame, "
                          f"got {target}")
     d = MBOParams()
-    from estimator.trackers import GIDRMBOTracker
+    f_default = fine_defaults()
+    zero = {k: 0 for k in f_default}
+    per_frame_default = gidrmbo_budget(d, f_default)
 
-    h_default = int(inspect.signature(GIDRMBOTracker.__init__).parameters["h_bar"].default)
-    per_frame_default = gidrmbo_budget(d, h_default)
+    def one_round(n_ls, n_lns):
+        return gidrmbo_budget(dataclasses.replace(d, n_ls=n_ls, n_lns=n_lns, rounds=1), zero)
 
-    def base(n_ls):  # both sub-vector searches with no Boltzmann sample and no fine-tuning
-        return gidrmbo_budget(dataclasses.replace(d, n_ls=n_ls, n_lns=0, rounds=0), 0)
+    def base(n_ls):  # both sub-vector searches without Boltzmann samples or fine-tuning
+        return 2 * one_round(n_ls, 1) - one_round(n_ls, 2)
 
     n_ls = d.n_ls
     while n_ls > 0 and base(n_ls) > target / 2:
         n_ls -= 1
-    two = gidrmbo_budget(dataclasses.replace(d, n_ls=n_ls, n_lns=1, rounds=1), 0) - base(n_ls)  # per sample
-    h_target = int(round(target * h_default / per_frame_default))
+    two = one_round(n_ls, 2) - one_round(n_ls, 1)  # evaluations per Boltzmann sample (both sub-vectors)
+    h_target = int(round(target * sum(f_default.values()) / per_frame_default))
     rest = max(target - base(n_ls) - h_target, two)
     rounds = d.rounds
     while rounds > 1 and rest // (two * rounds) < 4:
         rounds -= 1
     n_lns = max(1, rest // (two * rounds))
     p = dataclasses.replace(d, n_ls=n_ls, n_lns=int(n_lns), rounds=int(rounds))
-    h_bar = max(0, target - gidrmbo_budget(p, 0))
-    return p, int(h_bar), gidrmbo_budget(p, int(h_bar))
+    fine = _split_fine(max(0, target - gidrmbo_budget(p, zero)), f_default)
+    return p, fine, gidrmbo_budget(p, fine)
 
 
 def default_budget() -> int:
@@ -288,10 +345,13 @@ def model_name(kind: str, opts: dict) -> str:
     return kind + "".join(f"_{k}{v}" for k, v in sorted(opts.items()))
 
 
-def ensure_model(out: Path, kind: str, fps: float, log, opts: dict | None = None) -> tuple[Path, str]:
+def ensure_model(out: Path, kind: str, fps: float, log, opts: dict | None = None,
+                 rerun_stale: bool = False) -> tuple[Path, str]:
     """``out/models/{kind}.npz`` (``{kind}_{opt}{value}...npz`` with ``opts``), trained once; retrained
-    when it was the stand-in and tools.training has landed since, or at another fps. Returns
-    (path, sha256)."""
+    when it was the stand-in and tools.training has landed since, at another fps, when it no longer
+    loads, or (``rerun_stale``) when other code trained it. Returns (path, sha256)."""
+    from estimator.gidrm import GIDRM
+
     opts = dict(opts or {})
     d = out / "models"
     d.mkdir(parents=True, exist_ok=True)
@@ -302,16 +362,23 @@ def ensure_model(out: Path, kind: str, fps: float, log, opts: dict | None = None
         doc = json.loads(info.read_text())
     except (OSError, ValueError):
         doc = None
+    code = code_fingerprint()
     if (path.is_file() and isinstance(doc, dict) and doc.get("trainer") == trainer and doc.get("fps") == fps
-            and doc.get("opts", {}) == opts and doc.get("sha256") == _sha256(path)):
-        return path, doc["sha256"]
+            and doc.get("opts", {}) == opts and doc.get("sha256") == _sha256(path)
+            and (doc.get("code") == code or not rerun_stale)):
+        try:
+            GIDRM.load(path)
+            return path, doc["sha256"]
+        except (ValueError, KeyError, OSError) as exc:
+            log(f"note: {path} no longer loads ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__}); "
+                f"retraining it")
     t0 = time.perf_counter()
     log(f"training the {kind} model ({trainer}) ...")
     model, desc = train_model(kind, fps, **opts)
     model.save(path)  # atomic
     sha = _sha256(path)
     _atomic_text(info, json.dumps({"trainer": trainer, "description": desc, "fps": fps, "opts": opts,
-                                   "sha256": sha, "seconds": time.perf_counter() - t0}, indent=2))
+                                   "sha256": sha, "code": code, "seconds": time.perf_counter() - t0}, indent=2))
     log(f"trained the {kind} model in {time.perf_counter() - t0:.1f} s: {desc} -> {path}")
     return path, sha
 
@@ -329,28 +396,37 @@ def data_name(trial: str, body: str, n: int, res, fps: float) -> str:
     return f"{trial}_{body}_{n}f_{res[0]}x{res[1]}_{fps:g}fps"
 
 
-def ensure_dataset(out: Path, trial: str, body: str, n: int, res, fps: float, workers: int = 1) -> Path:
+def ensure_dataset(out: Path, trial: str, body: str, n: int, res, fps: float, workers: int = 1,
+                   log=None) -> tuple[Path, str]:
     """The rendered dataset of ``trial`` for ``body`` (``gidrmbo generate --scene TRIAL``; resumes an
-    unfinished one)."""
+    unfinished one; re-renders one whose poses are no longer the trial's) and the sha256 of its poses."""
+    from scenes.trials import make_trial
     from tools.cli import build_parser
     from tools.dataset import open_dataset
 
     path = out / "data" / data_name(trial, body, n, res, fps)
+    want = np.ascontiguousarray(make_trial(trial, frames=n, fps=fps, subject=body).poses, dtype=np.float64)
+    sha = hashlib.sha256(want.tobytes()).hexdigest()
+    overwrite = []
     if path.exists():
         ds = open_dataset(path)
         if ds.n_frames != n or tuple(ds.resolution) != tuple(res) or ds.subject != body:
             raise ValueError(f"{path}: holds another dataset ({ds.n_frames} frames, {ds.resolution}, "
                              f"{ds.subject}); move it away or choose another --out")
-        return path
+        if np.array_equal(np.asarray(ds.poses[:], dtype=np.float64), want):
+            return path, sha
+        if log:
+            log(f"note: {path}: its poses are no longer those of {trial} (scenes changed); rendering it again")
+        overwrite = ["--overwrite"]
     path.parent.mkdir(parents=True, exist_ok=True)
     argv = ["generate", "--scene", trial, "--subject", body, "--frames", str(n), "--fps", repr(float(fps)),
             "--cameras", "humaneva3", "--resolution", f"{res[0]}x{res[1]}", "--seed", "0",
-            "--out", str(path), "--quiet"] + (["--workers", str(workers)] if workers > 1 else [])
+            "--out", str(path), "--quiet"] + overwrite + (["--workers", str(workers)] if workers > 1 else [])
     args = build_parser().parse_args(argv)
     rc = args.func(args)
     if rc:
         raise RuntimeError(f"gidrmbo {' '.join(argv)} failed (exit code {rc})")
-    return path
+    return path, sha
 
 
 def body_available(body: str) -> str | None:
@@ -385,29 +461,35 @@ class RunSpec:
     model: str | None = None
     model_sha256: str | None = None
     mbo: dict | None = None  # GIDRMBO: MBOParams fields
-    h_bar: int | None = None
+    fine: dict | None = None  # GIDRMBO: fine-tuning sample counts (h_bar, h_root)
+    code: str | None = None  # code_fingerprint() of the planning process
+    cv_impl: str | None = None  # -cv trackers: "make_tracker" (its named variant) or "motion=cv"
+    data_sha256: str | None = None  # of the dataset's poses
 
     def key(self) -> dict:
         """The run's identity: a run directory whose settings.key equals this is not recomputed."""
         return {"experiment": "errors", "trial": self.trial, "truth_body": self.truth, "scorer_body": self.scorer,
                 "tracker": self.tracker, "seed": int(self.seed), "budget": int(self.budget),
                 "dataset": Path(self.dataset).name, "resolution": list(self.resolution), "backend": self.backend,
-                "model_sha256": self.model_sha256, "mbo": self.mbo, "h_bar": self.h_bar}
+                "model_sha256": self.model_sha256, "mbo": self.mbo, "fine": self.fine, "cv_impl": self.cv_impl,
+                "data_sha256": self.data_sha256}
 
 
-def run_name(tracker: str, budget: int, seed: int, mbo: dict | None = None, h_bar: int | None = None) -> str:
-    p = "" if mbo is None else f"_ls{mbo['n_ls']}-lns{mbo['n_lns']}-r{mbo['rounds']}-h{h_bar}"
+def run_name(tracker: str, budget: int, seed: int, mbo: dict | None = None, fine: dict | None = None) -> str:
+    p = "" if mbo is None else f"_ls{mbo['n_ls']}-lns{mbo['n_lns']}-r{mbo['rounds']}" + "".join(
+        f"-{k.replace('_', '')}{v}" for k, v in (fine or {}).items())
     return f"{tracker}_b{budget}{p}_s{seed}"
 
 
-def is_done(spec: RunSpec) -> bool:
+def is_done(spec: RunSpec, stale_ok: bool = True) -> bool:
+    """The run exists with the same identity (and, unless ``stale_ok``, was made by the same code)."""
     try:
         doc = json.loads((Path(spec.path) / "run.json").read_text())
     except (OSError, ValueError):
         return False
-    return (isinstance(doc, dict) and doc.get("format") == "gidrmbo-run"
-            and doc.get("settings", {}).get("key") == _jsonable(spec.key())
-            and (Path(spec.path) / "estimates.npz").is_file())
+    st = doc.get("settings", {}) if isinstance(doc, dict) else {}
+    return (isinstance(doc, dict) and doc.get("format") == "gidrmbo-run" and st.get("key") == _jsonable(spec.key())
+            and (stale_ok or st.get("code") == spec.code) and (Path(spec.path) / "estimates.npz").is_file())
 
 
 def _jsonable(obj):
@@ -466,7 +548,7 @@ def make_run_tracker(spec: RunSpec, scorer, model, fps: float | None = None):
     from tools.experiments import make_tracker
 
     if spec.tracker == "gidrmbo":
-        kw = {} if spec.h_bar is None else {"h_bar": spec.h_bar}
+        kw = dict(spec.fine or {})
         if fps is not None and "fps" in inspect.signature(GIDRMBOTracker.__init__).parameters:
             kw["fps"] = fps
         params = MBOParams(**spec.mbo) if spec.mbo is not None else MBOParams()
@@ -474,18 +556,18 @@ def make_run_tracker(spec: RunSpec, scorer, model, fps: float | None = None):
         if trk.evaluations_per_frame != spec.budget:
             raise RuntimeError(f"gidrmbo: {trk.evaluations_per_frame} evaluations per frame, planned {spec.budget}")
         return trk
-    base, _, motion = spec.tracker.partition("-")
-    opts = {"motion": motion} if motion else {}
-    return make_tracker(base, scorer, None, budget=spec.budget, seed=spec.seed, **opts)
+    if spec.cv_impl == "motion=cv":  # before make_tracker knew the -cv names
+        return make_tracker(spec.tracker[:-3], scorer, None, budget=spec.budget, seed=spec.seed, motion="cv")
+    return make_tracker(spec.tracker, scorer, None, budget=spec.budget, seed=spec.seed)
 
 
-def run_one(spec: RunSpec) -> str:
+def run_one(spec: RunSpec, stale_ok: bool = True) -> str:
     """Track one run and write its directory (atomic); returns its path. Safe to call in a worker
     process: the scorer (and any GL context) is created in the calling process."""
     from scenes.body import get_body
     from tools.experiments import track, write_run
 
-    if is_done(spec):
+    if is_done(spec, stale_ok):
         return spec.path
     ds = _dataset(spec.dataset)
     scorer = _scorer(spec.scorer, ds.cameras, spec.resolution, spec.backend)
@@ -497,13 +579,13 @@ def run_one(spec: RunSpec) -> str:
                 "frames": [0, int(ds.n_frames)], "resolution": list(spec.resolution),
                 "backend": scorer.backend_name, "scorer_body": body.name, "truth_body": spec.truth,
                 "trial": spec.trial, "seed": int(spec.seed), "budget": int(spec.budget), "kind": spec.kind,
-                "mbo": spec.mbo, "h_bar": spec.h_bar, "key": _jsonable(spec.key())}
+                "mbo": spec.mbo, "fine": spec.fine, "code": spec.code, "key": _jsonable(spec.key())}
     write_run(spec.path, result, settings)
     return spec.path
 
 
-def _run_task(spec: RunSpec) -> str:  # Dask task
-    return run_one(spec)
+def _run_task(spec: RunSpec, stale_ok: bool = True) -> str:  # Dask task
+    return run_one(spec, stale_ok)
 
 
 def scorer_bodies(truth: str, choice: str) -> list[str]:
@@ -514,7 +596,7 @@ def scorer_bodies(truth: str, choice: str) -> list[str]:
 def plan(s: Settings, datasets: dict, models: dict, bodies: list[str]) -> list[RunSpec]:
     """Every run of the experiment (main runs, then the budget sweep), without duplicates.
 
-    ``datasets[(trial, body)]`` = dataset path; ``models[kind]`` = (path, sha256).
+    ``datasets[(trial, body)]`` = (dataset path, sha256 of its poses); ``models[kind]`` = (path, sha256).
     """
     out = Path(s.out)
     trackers = s.trackers or available_trackers()
@@ -522,17 +604,20 @@ def plan(s: Settings, datasets: dict, models: dict, bodies: list[str]) -> list[R
     from estimator.trackers import GIDRMBOTracker
 
     B = default_budget()
-    h0 = int(inspect.signature(GIDRMBOTracker.__init__).parameters["h_bar"].default)
+    f0 = fine_defaults()
+    code = code_fingerprint()
+    cv_impl = "make_tracker" if _named_cv() else "motion=cv"
     specs: dict[str, RunSpec] = {}
     res = tuple(int(v) for v in s.resolution)
 
-    def add(kind, trial, truth, scorer, tracker, seed, budget, mbo=None, h_bar=None):
-        ds = datasets[(trial, truth)]
+    def add(kind, trial, truth, scorer, tracker, seed, budget, mbo=None, fine=None):
+        ds, dsha = datasets[(trial, truth)]
         mpath, msha = models["jog" if trial.startswith("jog") else "walk"] if tracker == "gidrmbo" else (None, None)
-        name = run_name(tracker, budget, seed, mbo, h_bar)
+        name = run_name(tracker, budget, seed, mbo, fine)
         path = out / "runs" / Path(ds).name / f"{scorer}-{res[0]}x{res[1]}-{s.backend}" / name
         spec = RunSpec(kind, trial, truth, scorer, tracker, int(seed), int(budget), str(ds), str(path), res,
-                       s.backend, None if mpath is None else str(mpath), msha, mbo, h_bar)
+                       s.backend, None if mpath is None else str(mpath), msha, mbo, fine, code,
+                       cv_impl if tracker.endswith("-cv") else None, dsha)
         specs.setdefault(str(path), spec)
 
     for trial in s.trials:
@@ -541,7 +626,7 @@ def plan(s: Settings, datasets: dict, models: dict, bodies: list[str]) -> list[R
                 for tracker in trackers:
                     for seed in s.seeds:
                         if tracker == "gidrmbo":
-                            add("main", trial, truth, scorer, tracker, seed, B, dataclasses.asdict(MBOParams()), h0)
+                            add("main", trial, truth, scorer, tracker, seed, B, dataclasses.asdict(MBOParams()), f0)
                         else:
                             add("main", trial, truth, scorer, tracker, seed, B)
     trial, truth = s.budget_case
@@ -557,11 +642,12 @@ def plan(s: Settings, datasets: dict, models: dict, bodies: list[str]) -> list[R
     return list(specs.values())
 
 
-def execute(specs: list[RunSpec], workers: int = 1, progress: bool = True) -> dict:
-    """Run every spec that is not done yet; returns {"computed": n, "skipped": n, "seconds": s}."""
+def execute(specs: list[RunSpec], workers: int = 1, progress: bool = True, stale_ok: bool = True) -> dict:
+    """Run every spec that is not done yet (``stale_ok`` False: also those other code made); returns
+    {"computed": n, "skipped": n, "seconds": s}."""
     from tqdm.auto import tqdm
 
-    todo = [sp for sp in specs if not is_done(sp)]
+    todo = [sp for sp in specs if not is_done(sp, stale_ok)]
     # group by dataset and scorer so that each process opens them once
     todo.sort(key=lambda sp: (sp.dataset, sp.scorer, sp.tracker, sp.budget, sp.seed))
     t0 = time.perf_counter()
@@ -572,7 +658,7 @@ def execute(specs: list[RunSpec], workers: int = 1, progress: bool = True) -> di
             for sp in todo:
                 bar.set_postfix_str(f"{sp.trial} {sp.truth}/{sp.scorer} {sp.tracker} b{sp.budget} s{sp.seed}",
                                     refresh=False)
-                run_one(sp)
+                run_one(sp, stale_ok)
                 bar.update(1)
         else:
             from distributed import as_completed
@@ -580,7 +666,7 @@ def execute(specs: list[RunSpec], workers: int = 1, progress: bool = True) -> di
             from tools.parallel import dask_client
 
             with dask_client(workers) as client:
-                futures = [client.submit(_run_task, sp, key=f"gidrmbo-exp-{hashlib.sha1(sp.path.encode()).hexdigest()}",
+                futures = [client.submit(_run_task, sp, stale_ok, key=f"gidrmbo-exp-{hashlib.sha1(sp.path.encode()).hexdigest()}",
                                          pure=False) for sp in todo]
                 try:
                     for fut in as_completed(futures, loop=client.loop):
@@ -605,10 +691,15 @@ def run_metrics(spec: RunSpec) -> dict:
     with np.load(Path(spec.path) / "estimates.npz", allow_pickle=False) as z:
         est, truth = z["estimates"], z["truth"]
     err = np.asarray(doc["errors_mm"], dtype=np.float64)[1:]
-    m_est = markers(est, Skeleton.from_subject(spec.scorer))
-    m_mir = markers(layout.mirror(truth), Skeleton.from_subject(spec.truth))
+    from scenes.body import get_body
+
+    m_est = markers(est, get_body(spec.scorer, coarse=True).skeleton)  # as tools.experiments.track
+    sk_truth = Skeleton.from_subject(spec.truth)  # as gidrmbo generate's markers3d
+    m_mir = markers(layout.mirror(truth), sk_truth)
     mir = np.linalg.norm(m_est - m_mir, axis=-1).mean(axis=-1)[1:]
-    return {"errors": err, "mirror": mir, "evaluations_per_frame": float(doc["evaluations_per_frame"]),
+    recheck = np.linalg.norm(m_est - markers(truth, sk_truth), axis=-1).mean(axis=-1)[1:]
+    return {"errors": err, "mirror": mir, "recheck": recheck, "code": doc["settings"].get("code"),
+            "evaluations_per_frame": float(doc["evaluations_per_frame"]),
             "seconds_per_frame": float(doc["seconds_per_frame"]), "backend": doc["settings"].get("backend")}
 
 
@@ -624,7 +715,7 @@ def _row(group: list[RunSpec], mets: list[dict]) -> dict:
             "frames_over_150": int((E > BAD_MM).sum()), "frames_total": int(E.size),
             "evaluations_per_frame": float(np.mean([m["evaluations_per_frame"] for m in mets])),
             "seconds_per_frame": float(np.mean([m["seconds_per_frame"] for m in mets])),
-            "backend": mets[0]["backend"], "mbo": sp.mbo, "h_bar": sp.h_bar, "runs": [g.path for g in group]}
+            "backend": mets[0]["backend"], "mbo": sp.mbo, "fine": sp.fine, "runs": [g.path for g in group]}
 
 
 def aggregate(s: Settings, specs: list[RunSpec]) -> dict:
@@ -653,7 +744,8 @@ def aggregate(s: Settings, specs: list[RunSpec]) -> dict:
     rows.sort(key=lambda r: (s.trials.index(r["trial"]), BODIES.index(r["truth_body"]),
                              r["scorer_body"] != "S1", order.get(r["tracker"], 99)))
     budget_rows.sort(key=lambda r: (order.get(r["tracker"], 99), r["budget"]))
-    return {"rows": rows, "budget_rows": budget_rows, "curves": curves}
+    stale = sum(1 for sp in specs if sp.path in cache and cache[sp.path]["code"] != sp.code)
+    return {"rows": rows, "budget_rows": budget_rows, "curves": curves, "stale_runs": stale}
 
 
 def _fmt_table(head: list[str], rows: list[list[str]]) -> tuple[str, str]:
@@ -706,7 +798,8 @@ def budget_table(rows: list[dict]) -> tuple[str, str]:
     body = []
     for r in rows:
         p = r.get("mbo")
-        ps = "" if not p else f"n_ls {p['n_ls']}, n_lns {p['n_lns']}, rounds {p['rounds']}, h_bar {r['h_bar']}"
+        ps = "" if not p else f"n_ls {p['n_ls']}, n_lns {p['n_lns']}, rounds {p['rounds']}" + "".join(
+            f", {k} {v}" for k, v in (r.get("fine") or {}).items())
         body.append([r["tracker"], str(r["budget"]), f"{r['evaluations_per_frame']:.0f}", f"{r['mean_mm']:.1f}",
                      f"{r['std_mm']:.1f}", f"{r['max_mm']:.1f}", str(r["frames_over_150"]), str(r["frames_total"]),
                      ps, f"{r['seconds_per_frame']:.3f}"])
@@ -902,7 +995,7 @@ def run_experiment(s: Settings, log=None) -> dict:
     if "gidrmbo" in trackers:
         t0 = time.perf_counter()
         for k in kinds:
-            models[k] = ensure_model(out, k, s.fps, log, s.model_opts)
+            models[k] = ensure_model(out, k, s.fps, log, s.model_opts, s.rerun_stale)
             model_info[k] = json.loads(models[k][0].with_suffix(".json").read_text())
         t_models = time.perf_counter() - t0
     else:
@@ -921,18 +1014,27 @@ def run_experiment(s: Settings, log=None) -> dict:
         if n < 2:
             raise ValueError(f"--frames: {trial} has no frame to track after frame 0 at {s.fps:g} fps")
         frames[trial] = n - 1
-        datasets[(trial, body)] = ensure_dataset(out, trial, body, n, s.data_resolution, s.fps, s.workers)
+        datasets[(trial, body)] = ensure_dataset(out, trial, body, n, s.data_resolution, s.fps, s.workers, log)
     t_data = time.perf_counter() - t0
     specs = plan(s, datasets, models, bodies)
-    stats = execute(specs, s.workers, s.progress)
+    stats = execute(specs, s.workers, s.progress, stale_ok=not s.rerun_stale)
     log(f"runs: {stats['computed']} computed, {stats['skipped']} already there ({stats['seconds']:.1f} s)")
     t0 = time.perf_counter()
     agg = aggregate(s, specs)
+    if agg["stale_runs"]:
+        notes.append(f"{agg['stale_runs']} of {len(specs)} runs were made by other code than this one "
+                     f"(code {code_fingerprint()}); --rerun-stale recomputes them")
+        log(f"note: {notes[-1]}")
+    stale_models = [k for k, v in model_info.items() if v.get("code") != code_fingerprint()]
+    if stale_models:
+        notes.append(f"model(s) {', '.join(stale_models)} were trained by other code than this one; "
+                     f"--rerun-stale retrains them")
+        log(f"note: {notes[-1]}")
     results = {
         "format": "gidrmbo-experiment-errors", "version": 1,
         "settings": {**{k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(s).items()},
                      "trackers": trackers, "bodies_run": bodies, "equal_budget": default_budget(),
-                     "tracked_frames": frames, "cameras": "humaneva3"},
+                     "tracked_frames": frames, "cameras": "humaneva3", "code": code_fingerprint()},
         "models": model_info, "notes": notes, "rows": agg["rows"], "budget_rows": agg["budget_rows"],
         "timing_s": {"models": t_models, "datasets": t_data, "runs": stats["seconds"],
                      "runs_computed": stats["computed"], "runs_skipped": stats["skipped"]},

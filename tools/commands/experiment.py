@@ -44,7 +44,7 @@ def errors(args) -> int:
     if args.budgets is not None:
         kw["budgets"] = () if args.budgets.strip().lower() == "none" else \
             xe.parse_ints(args.budgets, "--budgets", minimum=xe.MIN_GIDRMBO_BUDGET)
-    kw.update(backend=args.backend, workers=args.workers, progress=not args.quiet)
+    kw.update(backend=args.backend, workers=args.workers, progress=not args.quiet, rerun_stale=args.rerun_stale)
     s = xe.Settings.quick_settings(args.out, **kw) if args.quick else xe.Settings(out=str(args.out), **kw)
     log = (lambda msg: print(msg, file=sys.stderr)) if (args.json or args.quiet) else print
     if args.quiet and not args.json:
@@ -104,5 +104,9 @@ def register(sub) -> None:
     e.add_argument("--backend", default="auto", choices=["auto", "cpu", "gl", "reference"], help="scorer backend")
     e.add_argument("--workers", type=int, default=1,
                    help="run the independent runs on N local Dask worker processes (default 1: in this process)")
+    e.add_argument("--rerun-stale", action="store_true",
+                   help="recompute the runs (and retrain the models) that other code made: each records a "
+                        "fingerprint of estimator/, render/, scenes/ and the tools that decide its numbers "
+                        "(default: reuse them, with a note)")
     e.add_argument("--quiet", action="store_true", help="no progress bars or messages")
     e.set_defaults(func=errors)
