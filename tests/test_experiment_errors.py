@@ -147,3 +147,16 @@ def test_quick_run_writes_consistent_outputs_and_resumes(tmp_path, capsys):
     after = [p.stat().st_mtime_ns for p in runs]
     assert after[0] != mtimes[0] and after[1:] == mtimes[1:]
     assert [p.stat().st_mtime_ns for p in models] == model_mtimes
+
+
+@needs_dm
+@pytest.mark.slow
+def test_workers_give_the_same_runs_as_one_process(tmp_path):
+    argv = ["experiment", "errors", "--quick", "--quiet", "--trials", "walk-1", "--trackers", "pf,gpf",
+            "--budgets", "none", "--frames", "4"]
+    assert main(argv + ["--out", str(tmp_path / "one")]) == 0
+    assert main(argv + ["--out", str(tmp_path / "two"), "--workers", "2"]) == 0
+    one, two = (json.loads((tmp_path / d / "results.json").read_text()) for d in ("one", "two"))
+    assert two["timing_s"]["runs_computed"] == len(one["rows"]) == 2
+    assert xe.table_json(one) == [{**r, "seconds_per_frame": a["seconds_per_frame"]}
+                                  for r, a in zip(xe.table_json(two), xe.table_json(one))]
