@@ -77,8 +77,7 @@ def _perturb(centres: np.ndarray, L: float, rng: np.random.Generator) -> np.ndar
 
 def mbo_search(objective, f, g, X_train: np.ndarray, y_prev: np.ndarray, params: MBOParams,
                rng: np.random.Generator, F_prev: float | None = None, lengths=None,
-               cyclic: bool | None = None, x_prev=None, info: dict | None = None,
-               i_star: int | None = None) -> tuple[np.ndarray, float, int]:
+               cyclic: bool | None = None, x_prev=None, i_star: int | None = None) -> tuple[np.ndarray, float, int]:
     """One sub-vector update. Returns (best sub-vector (D_s,), its F, objective evaluations used).
 
     The result is never worse than ``y_prev`` (eq. 22). ``F_prev``, when known, saves one evaluation.
@@ -88,7 +87,6 @@ def mbo_search(objective, f, g, X_train: np.ndarray, y_prev: np.ndarray, params:
     last step, while ``y_prev`` is the place it led to and ``f`` maps a latent step to the next place).
     ``i_star``, when given, is the training index the linear search is centred on instead of eq. 15's
     nearest latent to ``x_prev``.
-    ``info``, when given, receives ``x``: the latent point of the result (``x_prev`` when ``y_prev`` is kept).
     """
     evals = 0
     x_prev = np.asarray(g(y_prev) if x_prev is None else x_prev, dtype=np.float64).reshape(-1)
@@ -125,9 +123,5 @@ def mbo_search(objective, f, g, X_train: np.ndarray, y_prev: np.ndarray, params:
         evals += 1
     j = int(np.argmax(best_F))
     if best_F[j] > F_prev:
-        if info is not None:
-            info["x"] = np.asarray(best_pts[j], dtype=np.float64).copy()
         return np.asarray(f(best_pts[j][None]))[0], float(best_F[j]), evals
-    if info is not None:
-        info["x"] = x_prev.copy()
     return np.asarray(y_prev, dtype=np.float64).copy(), float(F_prev), evals

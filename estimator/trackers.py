@@ -97,18 +97,27 @@ class GIDRMBOTracker(_Tracker):
     With a relative root (the model's default, :mod:`estimator.rootmotion`) the root search runs over
     root *motion*: a latent point maps to the step from the previous estimate (velocity in its heading
     frame, yaw rate, height, pitch, roll), integrated over ``1 / fps`` s (``fps``: the data's frame rate,
-    default the model's) for the scorer body's pelvis height; the linear search is centred on the latent
-    of the last step, g(motion from y_t-2 to y_t-1), and the fine-tuning samples are the free correction
-    of place and heading. At the first frame that last step is unknown: it is the root latent at the
-    training frame whose pose latent is nearest g(pose of y0) (the same gait phase).
+    default the model's) for the scorer body's pelvis height. The search starts from the latent of the
+    last step, g(motion from y_t-2 to y_t-1); at the first frame, where that is unknown, from the root
+    latent of the training frame whose pose is nearest y0's (the same gait phase). After the root search,
+    ``h_root`` samples of the root's position and yaw alone (``sigma_root``: 15 mm, 0.03 rad) are the
+    free correction of place and heading that the manifold does not give.
+
+    ``anchor``: the training frame the linear search is centred on: "data" (default) the frame whose
+    sub-vector values are nearest the previous estimate's; "latent" the paper's eq. 15, the training
+    latent nearest g(previous estimate). Measured on walk-1..3 (3 seeds, a model of one cycle per real
+    walking take): 34.1 vs 35.0 mm mean; with 8 training cycles 59 vs 86 mm on walk-1.
+    Defaults h_root = h_bar = 8 (149 evaluations per frame in all, as before): walk-1..3 35.0 mm mean,
+    85 mm worst frame, against 56.4 / 342 mm with 16 fine-tuning samples and no root-only ones.
     """
 
     def __init__(self, model, scorer, params: MBOParams = MBOParams(), h_bar: int = 8,
                  sigma_fine: np.ndarray | None = None, seed: int = 0, fps: float | None = None,
-                 step_latent: str = "observed", h_root: int = 8, sigma_root: np.ndarray | None = None,
-                 anchor: str = "data", cv_root: bool = False):
+                 h_root: int = 8, sigma_root: np.ndarray | None = None, anchor: str = "data"):
         super().__init__(scorer, seed)
-        self.step_latent, self.h_root, self.anchor, self.cv_root = step_latent, int(h_root), anchor, bool(cv_root)
+        if anchor not in ("data", "latent"):
+            raise ValueError(f"anchor: expected 'data' or 'latent', got {anchor!r}")
+        self.h_root, self.anchor = int(h_root), anchor
         if sigma_root is None:
             sigma_root = np.zeros(layout.STATE_DIM)
             sigma_root[[0, 1]], sigma_root[layout.YAW] = 15.0, 0.03
@@ -126,22 +135,6 @@ class GIDRMBOTracker(_Tracker):
     def _refine(self, y: np.ndarray, F_y: float, n: int, sigma: np.ndarray) -> tuple[np.ndarray, float]:
         """Best of y and n samples from N(y, diag(sigma^2)) (clipped to the limits)."""
         samples = layout.clip_to_limits(y + self.rng_.normal(size=(n, layout.STATE_DIM)) * sigma)
-        Fs = self._score(samples)
-        j = int(np.argmax(Fs))
-        return (samples[j], float(Fs[j])) if Fs[j] > F_y else (y, F_y)
-
-    def _refine_root(self, y: np.ndarray, F_y: float) -> tuple[np.ndarray, float]:
-        """The free correction of place and heading after the root search: ``h_root`` samples of the root
-        position (x, y) and yaw around the search's result; with a relative root and ``cv_root``, half of
-        them around the constant-velocity prediction instead (the last step repeated), which follows a
-        speed or turn the training motion does not have."""
-        if not (self._relative and self.cv_root) or self.h_root < 2:
-            return self._refine(y, F_y, self.h_root, self.sigma_root)
-        y_cv = y.copy()
-        y_cv[layout.ROOT] = rootmotion.integrate(self.y_[layout.ROOT], self.m_step_, 1.0 / self.fps, self._height_mm)
-        k = self.h_root // 2
-        centres = np.vstack([np.repeat(y[None], self.h_root - k, axis=0), np.repeat(y_cv[None], k, axis=0)])
-        samples = layout.clip_to_limits(centres + self.rng_.normal(size=centres.shape) * self.sigma_root)
         Fs = self._score(samples)
         j = int(np.argmax(Fs))
         return (samples[j], float(Fs[j])) if Fs[j] > F_y else (y, F_y)
@@ -203,21 +196,19 @@ class GIDRMBOTracker(_Tracker):
                 Yfull[:, sl] = Ys
                 return self._score(Yfull)
 
-            f, x_prev, info, i_star = sub.inverse_transform, None, {}, None
+            f, x_prev, i_star = sub.inverse_transform, None, None
             if sub.relative:
                 f, x_prev = self._root_step(self.y_[sl]), self.x_step_
             if self.anchor == "data":
                 i_star = sub.nearest_frame(self.m_step_ if sub.relative else y[sl])
             y[sl], F_y, _ = mbo_search(objective, f, sub.transform, sub.X_, y[sl],
                                        self.params, self.rng_, F_prev=F_y, lengths=sub.lengths_,
-                                       cyclic=sub.gpdm_.cyclic, x_prev=x_prev, info=info, i_star=i_star)
-            if sub.relative and self.step_latent == "search":
-                self.x_step_ = info["x"]
-            if sub.name == "root" and self.h_root:
-                y, F_y = self._refine_root(y, F_y)
+                                       cyclic=sub.gpdm_.cyclic, x_prev=x_prev, i_star=i_star)
+            if sub.name == "root" and self.h_root:  # the free correction of place and heading
+                y, F_y = self._refine(y, F_y, self.h_root, self.sigma_root)
         if self.h_bar:
             y, F_y = self._refine(y, F_y, self.h_bar, self.sigma_fine)
-        if self._relative and self.step_latent == "observed":
+        if self._relative:
             self._observe_step(self.y_[layout.ROOT], y[layout.ROOT])
         self.y_ = y
         self.history_.append({"F": float(F_y), "evaluations": self.evaluations})

@@ -47,7 +47,7 @@ def make_tracker(name: str, scorer, model: GIDRM | None, budget: int | None = No
     if name == "gidrmbo":
         if model is None:
             raise ValueError("--model: the gidrmbo tracker needs a trained GIDRM model (gidrmbo train)")
-        tk = {k: opts.pop(k) for k in ("h_bar", "sigma_fine", "step_latent", "h_root", "sigma_root", "anchor", "cv_root") if k in opts}
+        tk = {k: opts.pop(k) for k in ("h_bar", "sigma_fine", "h_root", "sigma_root", "anchor") if k in opts}
         return GIDRMBOTracker(model, scorer, params=MBOParams(**opts), seed=seed, fps=fps, **tk)
     if name == "pf":
         return ParticleFilter(scorer, n_particles=budget, seed=seed, **opts)
