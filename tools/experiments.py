@@ -60,6 +60,9 @@ def make_tracker(name: str, scorer, model: GIDRM | None, budget: int | None = No
     raise ValueError(f"--tracker: unknown tracker {name!r}; expected one of {', '.join(TRACKER_NAMES)}")
 
 
+READ_BLOCK = 32  # frames of silhouettes decoded at once while tracking (a Zarr chunk holds several frames)
+
+
 def track(dataset, tracker, start: int, stop: int, skeleton: Skeleton, progress: bool = True,
           occlude=None) -> dict:
     """Run ``tracker`` over frames [start, stop) of ``dataset`` (initialised from the truth at ``start``).
@@ -73,8 +76,12 @@ def track(dataset, tracker, start: int, stop: int, skeleton: Skeleton, progress:
     est = [truth[0].copy()]
     evals = [0]
     t0 = time.perf_counter()
+    block, block_start = None, None
     for t in tqdm(range(start + 1, stop), desc=type(tracker).__name__, disable=not progress, unit="frame"):
-        masks = list(np.asarray(dataset.silhouettes[t]))
+        if block is None or t >= block_start + len(block):  # one read per READ_BLOCK frames, not per frame
+            block_start = t
+            block = np.asarray(dataset.silhouettes[t:min(stop, t + READ_BLOCK)])
+        masks = list(block[t - block_start])
         if occlude is not None:
             masks = occlude(t, masks)
         before = tracker.evaluations
