@@ -13,8 +13,20 @@ cross from the end of one sequence to the start of the next; each sequence's fir
 the N(0, I) prior.
 
 Readings: kappa = 1e3 (Wang et al.; the paper prints 1e-3), spec 2.1.
+
+Cost O(N^3) a step: 100 frames 1 s, 400 13 s, 500 25 s, 600 42 s, 1,000 98-113 s (300 iterations, one
+BLAS thread, 2 shared cores). Above ``SPARSE_ABOVE`` (500) frames use the inducing-point GPDM of
+:mod:`estimator.sparse_gpdm` (same interface): ``make_gpdm(n_frames, **kw)`` picks the kind and
+``gpdm_from_state(meta, arrays)`` loads either (``meta["kind"]``; states saved without one are exact).
+
+BLAS threads: every fit runs under ``blas_limit()`` (threadpoolctl, ``FIT_THREADS`` = 1 thread). On the
+2-core machine with the other core busy (a busy loop plus other jobs) one thread against two took 17 s
+against 252 s (exact, 400 frames) and 74 s against 240 s (sparse, 1,000 frames, M = 200): with two
+threads each small BLAS call waits on a thread that has no core.
 """
 from __future__ import annotations
+
+import contextlib
 
 import numpy as np
 import scipy.optimize as so
@@ -23,6 +35,16 @@ from tqdm.auto import tqdm
 from estimator import kernels as kr
 
 N_BETA, N_ALPHA = 2, 4
+FIT_THREADS = 1  # BLAS threads while fitting (see the docstring: measured on 2 cores, one of them busy)
+
+
+def blas_limit(limit: int | None = None):
+    """Context limiting the BLAS thread pools to ``limit`` (default FIT_THREADS) threads."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl is a dependency
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=FIT_THREADS if limit is None else int(limit), user_api="blas")
 
 
 def _as_sequences(sequences) -> list[np.ndarray]:
@@ -140,6 +162,8 @@ class GPDM:
     ``objective_`` (final L).
     """
 
+    kind = "exact"
+
     def __init__(self, q: int = 3, balanced: bool = True, kappa: float = 1e3, max_iter: int = 300,
                  seed: int = 0, verbose: bool = False, cyclic: bool = False, noise_floor: float = 1e-8):
         self.cyclic, self.noise_floor = bool(cyclic), float(noise_floor)
@@ -198,9 +222,10 @@ class GPDM:
             return L, np.concatenate([dX.ravel(), dlb, dla, dlw])
 
         bar = tqdm(total=self.max_iter, desc=f"GPDM N={N} D={D}", disable=not self.verbose, leave=False)
-        res = so.minimize(fun, theta0, jac=True, method="L-BFGS-B", bounds=bounds,
-                          callback=lambda *_: bar.update(1),
-                          options={"maxiter": self.max_iter, "maxfun": 2 * self.max_iter + 20})
+        with blas_limit():
+            res = so.minimize(fun, theta0, jac=True, method="L-BFGS-B", bounds=bounds,
+                              callback=lambda *_: bar.update(1),
+                              options={"maxiter": self.max_iter, "maxfun": 2 * self.max_iter + 20})
         bar.close()
         th = res.x
         self.X_ = th[:nX].reshape(N, q).copy()
@@ -279,23 +304,65 @@ class GPDM:
     def get_state(self) -> tuple[dict, dict]:
         """(JSON-able settings, arrays) describing the fitted model."""
         self._check()
-        meta = {"q": self.q, "balanced": self.balanced, "kappa": self.kappa, "max_iter": self.max_iter,
-                "seed": self.seed, "cyclic": self.cyclic, "noise_floor": self.noise_floor, "n_iter": self.n_iter_,
-                "objective": self.objective_}
+        meta = {"kind": self.kind, "q": self.q, "balanced": self.balanced, "kappa": self.kappa,
+                "max_iter": self.max_iter, "seed": self.seed, "cyclic": self.cyclic, "noise_floor": self.noise_floor,
+                "n_iter": self.n_iter_, "objective": self.objective_}
         arrays = {"X": self.X_, "beta": self.beta_, "alpha": self.alpha_, "w": self.w_, "mean": self.mean_,
                   "Y": self.Y_, "lengths": self.lengths_}
         return meta, arrays
 
     @classmethod
     def from_state(cls, meta: dict, arrays: dict) -> "GPDM":
+        """Rebuild from :meth:`get_state`; ``GPDM.from_state`` of a sparse state returns a SparseGPDM."""
+        kind = meta.get("kind", "exact")
+        if kind != cls.kind:
+            if cls is GPDM:
+                return gpdm_from_state(meta, arrays)
+            raise ValueError(f"{cls.__name__} state: kind {kind!r}, expected {cls.kind!r}")
         m = cls(q=meta["q"], balanced=meta["balanced"], kappa=meta["kappa"], max_iter=meta["max_iter"],
                 seed=meta["seed"], cyclic=meta.get("cyclic", False),
                 noise_floor=meta.get("noise_floor", 1e-8))
+        m._load_arrays(meta, arrays)
+        m._cache()
+        return m
+
+    def _load_arrays(self, meta: dict, arrays: dict) -> None:
+        m = self
         m.X_, m.beta_, m.alpha_, m.w_ = (np.asarray(arrays[k], dtype=np.float64) for k in ("X", "beta", "alpha", "w"))
         m.mean_, m.Y_ = np.asarray(arrays["mean"], np.float64), np.asarray(arrays["Y"], np.float64)
         m.lengths_ = np.asarray(arrays["lengths"], dtype=int)
         m.n_iter_, m.objective_ = int(meta["n_iter"]), float(meta["objective"])
         if m.X_.shape != (m.Y_.shape[0], m.q) or m.lengths_.sum() != m.Y_.shape[0]:
             raise ValueError(f"GPDM state: X {m.X_.shape}, Y {m.Y_.shape}, lengths sum {m.lengths_.sum()} disagree")
-        m._cache()
-        return m
+
+
+# --- choosing and loading either kind -------------------------------------------------------------
+SPARSE_ABOVE = 500  # make_gpdm(method="auto"): exact GPDM up to this many frames, sparse above
+KINDS = ("exact", "sparse")
+
+
+def make_gpdm(n_frames: int, method: str = "auto", n_inducing: int | None = None, **kw) -> GPDM:
+    """An unfitted GPDM for ``n_frames`` training frames (all sequences together): the exact
+    :class:`GPDM` for ``method="exact"`` or ("auto") ``n_frames <= SPARSE_ABOVE``, else a
+    :class:`estimator.sparse_gpdm.SparseGPDM` with ``n_inducing`` inducing points (None: its default).
+    ``kw`` are the GPDM keyword arguments (q, balanced, kappa, max_iter, seed, verbose, cyclic, noise_floor;
+    for the sparse one also inducing, approx)."""
+    if method not in ("auto",) + KINDS:
+        raise ValueError(f"make_gpdm: method must be 'auto', 'exact' or 'sparse', got {method!r}")
+    if method == "auto":
+        method = "exact" if int(n_frames) <= SPARSE_ABOVE else "sparse"
+    if method == "exact":
+        return GPDM(**kw)
+    from estimator.sparse_gpdm import SparseGPDM
+    return SparseGPDM(**kw) if n_inducing is None else SparseGPDM(n_inducing=n_inducing, **kw)
+
+
+def gpdm_from_state(meta: dict, arrays: dict) -> GPDM:
+    """Rebuild a fitted GPDM of whichever kind ``get_state`` saved (meta "kind"; none: exact)."""
+    kind = meta.get("kind", "exact")
+    if kind == "exact":
+        return GPDM.from_state(meta, arrays)
+    if kind == "sparse":
+        from estimator.sparse_gpdm import SparseGPDM
+        return SparseGPDM.from_state(meta, arrays)
+    raise ValueError(f"GPDM state: unknown kind {kind!r}; expected one of {', '.join(KINDS)}")

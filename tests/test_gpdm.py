@@ -2,8 +2,15 @@
 import numpy as np
 import pytest
 
+from estimator import gpdm as gpdm_module
 from estimator import kernels as kr
-from estimator.gpdm import GPDM, dynamics_indices, objective
+from estimator.gpdm import FIT_THREADS, GPDM, blas_limit, dynamics_indices, objective
+
+
+@pytest.fixture(autouse=True)
+def _one_blas_thread():
+    with blas_limit(1):  # tiny matrices: 2 BLAS threads on a busy 2-core machine are many times slower
+        yield
 
 
 def _problem(seed=0, lengths=(9, 7), q=3, D=5):
@@ -125,3 +132,20 @@ def test_cholesky_jitter_rescues_singular_matrix():
     K = np.ones((4, 4))  # rank 1
     L, jitter = kr.cholesky(K)
     assert jitter > 0 and np.allclose(L @ L.T, K, atol=1e-4)
+
+
+def test_fit_runs_with_fit_threads_blas_threads(monkeypatch):
+    from threadpoolctl import threadpool_info
+    seen = []
+
+    def spy(*a, **k):
+        seen.append({p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"})
+        return objective(*a, **k)
+
+    monkeypatch.setattr(gpdm_module, "objective", spy)
+    with blas_limit(2):
+        before = {p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"}
+        GPDM(max_iter=2).fit(_circle_data(n=20))
+        after = {p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"}
+    assert seen and all(s == {FIT_THREADS} for s in seen)
+    assert after == before  # restored after the fit
