@@ -40,7 +40,7 @@ import numpy as np
 
 from estimator import rootmotion
 from estimator.backmap import OLSBackMap
-from estimator.gpdm import GPDM
+from estimator.gpdm import GPDM, gpdm_from_state, make_gpdm
 from scenes import layout
 
 FORMAT = "gidrmbo-gidrm"
@@ -194,7 +194,7 @@ class SubVectorModel:
         m.scale_ = float(meta["scale"])
         m.offset_ = np.asarray(arrays[f"{name}.offset"], np.float64)
         pick = lambda p: {k[len(p):]: v for k, v in arrays.items() if k.startswith(p)}  # noqa: E731
-        m.gpdm_ = GPDM.from_state(meta["gpdm"], pick(f"{name}.gpdm."))
+        m.gpdm_ = gpdm_from_state(meta["gpdm"], pick(f"{name}.gpdm."))
         m.backmap_ = OLSBackMap.from_state(meta["backmap"], pick(f"{name}.backmap."))
         return m
 
@@ -293,8 +293,9 @@ class GIDRM:
                 cyclic = all(len(p) >= 3 and closure_gap(sub.raw_features(p)) < self.closure_steps for p in parts)
             else:
                 cyclic = self.cyclic in (name, "both")
-            gp = GPDM(q=self.q, balanced=self.balanced, kappa=self.kappa, max_iter=self.max_iter, seed=self.seed,
-                      verbose=self.verbose, cyclic=cyclic, noise_floor=self.noise_floor)
+            gp = make_gpdm(sum(len(p) for p in parts), q=self.q, balanced=self.balanced, kappa=self.kappa,
+                           max_iter=self.max_iter, seed=self.seed, verbose=self.verbose, cyclic=cyclic,
+                           noise_floor=self.noise_floor)  # exact for small N, inducing-point above
             bm = OLSBackMap(epsilon=self.epsilon, width=self.width, rel_epsilon=self.rel_epsilon,
                             width_scale=self.width_scale)
             sub.fit(parts, gp, bm)
