@@ -346,7 +346,7 @@ def model_name(kind: str, opts: dict) -> str:
 
 
 def ensure_model(out: Path, kind: str, fps: float, log, opts: dict | None = None,
-                 rerun_stale: bool = False) -> tuple[Path, str]:
+                 rerun_stale: bool = False, code: str | None = None) -> tuple[Path, str]:
     """``out/models/{kind}.npz`` (``{kind}_{opt}{value}...npz`` with ``opts``), trained once; retrained
     when it was the stand-in and tools.training has landed since, at another fps, when it no longer
     loads, or (``rerun_stale``) when other code trained it. Returns (path, sha256)."""
@@ -362,7 +362,7 @@ def ensure_model(out: Path, kind: str, fps: float, log, opts: dict | None = None
         doc = json.loads(info.read_text())
     except (OSError, ValueError):
         doc = None
-    code = code_fingerprint()
+    code = code or code_fingerprint()
     if (path.is_file() and isinstance(doc, dict) and doc.get("trainer") == trainer and doc.get("fps") == fps
             and doc.get("opts", {}) == opts and doc.get("sha256") == _sha256(path)
             and (doc.get("code") == code or not rerun_stale)):
@@ -593,7 +593,7 @@ def scorer_bodies(truth: str, choice: str) -> list[str]:
     return list(dict.fromkeys(want))
 
 
-def plan(s: Settings, datasets: dict, models: dict, bodies: list[str]) -> list[RunSpec]:
+def plan(s: Settings, datasets: dict, models: dict, bodies: list[str], code: str | None = None) -> list[RunSpec]:
     """Every run of the experiment (main runs, then the budget sweep), without duplicates.
 
     ``datasets[(trial, body)]`` = (dataset path, sha256 of its poses); ``models[kind]`` = (path, sha256).
@@ -605,7 +605,7 @@ def plan(s: Settings, datasets: dict, models: dict, bodies: list[str]) -> list[R
 
     B = default_budget()
     f0 = fine_defaults()
-    code = code_fingerprint()
+    code = code or code_fingerprint()
     cv_impl = "make_tracker" if _named_cv() else "motion=cv"
     specs: dict[str, RunSpec] = {}
     res = tuple(int(v) for v in s.resolution)
@@ -899,7 +899,12 @@ def plot_summary(rows: list[dict], trackers: list[str], trials: list[str], path:
         ax.plot(x, maxes, "v", color=COLOURS.get(t), mec="k", ms=6)
     ax.axhline(BAD_MM, color="k", lw=0.6, ls=":")
     ax.set_xticks(np.arange(len(trials)), trials)
-    ax.set_ylabel("15-marker error (mm)")
+    ax.set_yscale("log")  # a lost track (metres) must not flatten the rest
+    ticks = [t for t in (10, 20, 50, 100, 150, 200, 500, 1000, 2000, 5000, 10000)
+             if ax.get_ylim()[0] <= t <= ax.get_ylim()[1]]
+    ax.set_yticks(ticks, [str(t) for t in ticks])
+    ax.minorticks_off()
+    ax.set_ylabel("15-marker error (mm, log scale)")
     ax.set_title("mean error (bars) and worst frame (triangles), all bodies and scorers pooled", fontsize=9)
     ax.grid(alpha=0.3, axis="y")
     ax.legend(fontsize=7, ncol=min(4, len(trackers)))
@@ -972,6 +977,9 @@ def run_experiment(s: Settings, log=None) -> dict:
     out = Path(s.out)
     claim_out(out)
     t_start = time.perf_counter()
+    code = code_fingerprint()  # of the sources as this process found them (modules load from them now)
+    import tools.experiments  # noqa: F401  (the trackers, the scorer and the objective, loaded now)
+    import render.scorer  # noqa: F401
     notes = []
     bodies = []
     for b in s.bodies:
@@ -995,7 +1003,7 @@ def run_experiment(s: Settings, log=None) -> dict:
     if "gidrmbo" in trackers:
         t0 = time.perf_counter()
         for k in kinds:
-            models[k] = ensure_model(out, k, s.fps, log, s.model_opts, s.rerun_stale)
+            models[k] = ensure_model(out, k, s.fps, log, s.model_opts, s.rerun_stale, code)
             model_info[k] = json.loads(models[k][0].with_suffix(".json").read_text())
         t_models = time.perf_counter() - t0
     else:
@@ -1016,16 +1024,20 @@ def run_experiment(s: Settings, log=None) -> dict:
         frames[trial] = n - 1
         datasets[(trial, body)] = ensure_dataset(out, trial, body, n, s.data_resolution, s.fps, s.workers, log)
     t_data = time.perf_counter() - t0
-    specs = plan(s, datasets, models, bodies)
+    specs = plan(s, datasets, models, bodies, code)
     stats = execute(specs, s.workers, s.progress, stale_ok=not s.rerun_stale)
     log(f"runs: {stats['computed']} computed, {stats['skipped']} already there ({stats['seconds']:.1f} s)")
     t0 = time.perf_counter()
     agg = aggregate(s, specs)
     if agg["stale_runs"]:
         notes.append(f"{agg['stale_runs']} of {len(specs)} runs were made by other code than this one "
-                     f"(code {code_fingerprint()}); --rerun-stale recomputes them")
+                     f"(code {code}); --rerun-stale recomputes them")
         log(f"note: {notes[-1]}")
-    stale_models = [k for k, v in model_info.items() if v.get("code") != code_fingerprint()]
+    if code_fingerprint() != code:
+        notes.append(f"the sources changed while this ran (code {code} at the start, {code_fingerprint()} "
+                     f"now); the runs computed here are of the code at the start")
+        log(f"note: {notes[-1]}")
+    stale_models = [k for k, v in model_info.items() if v.get("code") != code]
     if stale_models:
         notes.append(f"model(s) {', '.join(stale_models)} were trained by other code than this one; "
                      f"--rerun-stale retrains them")
@@ -1034,7 +1046,7 @@ def run_experiment(s: Settings, log=None) -> dict:
         "format": "gidrmbo-experiment-errors", "version": 1,
         "settings": {**{k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(s).items()},
                      "trackers": trackers, "bodies_run": bodies, "equal_budget": default_budget(),
-                     "tracked_frames": frames, "cameras": "humaneva3", "code": code_fingerprint()},
+                     "tracked_frames": frames, "cameras": "humaneva3", "code": code},
         "models": model_info, "notes": notes, "rows": agg["rows"], "budget_rows": agg["budget_rows"],
         "timing_s": {"models": t_models, "datasets": t_data, "runs": stats["seconds"],
                      "runs_computed": stats["computed"], "runs_skipped": stats["skipped"]},
