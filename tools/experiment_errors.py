@@ -80,10 +80,11 @@ class Settings:
     @classmethod
     def quick_settings(cls, out, **kw) -> "Settings":
         """The reduced setting of ``--quick``: walk-1 and jog-1, S1 only, 10 frames, 1 seed, 2 budgets,
-        160x120 data scored at 80x60, models trained on at most 200 frames with 100 GPDM iterations."""
+        160x120 data scored at 80x60, models trained on at most 80 frames with 100 GPDM iterations (whatever
+        tools.training's defaults are)."""
         base = dict(out=str(out), trials=("walk-1", "jog-1"), bodies=("S1",), scorer_body="s1", seeds=(0,),
                     frames=10, data_resolution=(160, 120), resolution=(80, 60), budgets=(50, 100), quick=True,
-                    model_opts={"max_frames": 200, "max_iter": 100})
+                    model_opts={"max_frames": 80, "max_iter": 100})
         base.update(kw)
         return cls(**base)
 

@@ -86,7 +86,8 @@ def register(sub) -> None:
     e.add_argument("--json", action="store_true", help="print the table as JSON on stdout")
     e.add_argument("--quick", action="store_true",
                    help="a reduced setting for checks: walk-1 and jog-1, S1 only, 10 frames, 1 seed, "
-                        "budgets 50,100, 160x120 data scored at 80x60 (options given explicitly still apply)")
+                        "budgets 50,100, 160x120 data scored at 80x60, models of at most 80 frames and 100 GPDM "
+                        "iterations (options given explicitly still apply)")
     e.add_argument("--trials", help="comma-separated trials (default walk-1,walk-2,walk-3,jog-1,jog-2)")
     e.add_argument("--bodies", help="comma-separated truth bodies (default S1,S2,S3,MH)")
     e.add_argument("--scorer-body", choices=["s1", "matching", "both"], default=None,
