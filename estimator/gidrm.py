@@ -40,7 +40,8 @@ import numpy as np
 
 from estimator import rootmotion
 from estimator.backmap import OLSBackMap
-from estimator.gpdm import GPDM, gpdm_from_state, make_gpdm
+from estimator.gpdm import GPDM
+from estimator.sparse_gpdm import gpdm_from_state, make_gpdm
 from scenes import layout
 
 FORMAT = "gidrmbo-gidrm"

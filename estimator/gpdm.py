@@ -16,7 +16,7 @@ Readings: kappa = 1e3 (Wang et al.; the paper prints 1e-3), spec 2.1.
 
 Cost O(N^3) a step: 100 frames 1 s, 400 13 s, 500 25 s, 600 42 s, 1,000 98-113 s (300 iterations, one
 BLAS thread, 2 shared cores). Above ``SPARSE_ABOVE`` (500) frames use the inducing-point GPDM of
-:mod:`estimator.sparse_gpdm` (same interface): ``make_gpdm(n_frames, **kw)`` picks the kind and
+:mod:`estimator.sparse_gpdm` (same interface): its ``make_gpdm(n_frames, **kw)`` picks the kind and
 ``gpdm_from_state(meta, arrays)`` loads either (``meta["kind"]``; states saved without one are exact).
 
 BLAS threads: every fit runs under ``blas_limit()`` (threadpoolctl, ``FIT_THREADS`` = 1 thread). On the
@@ -313,11 +313,10 @@ class GPDM:
 
     @classmethod
     def from_state(cls, meta: dict, arrays: dict) -> "GPDM":
-        """Rebuild from :meth:`get_state`; ``GPDM.from_state`` of a sparse state returns a SparseGPDM."""
+        """Rebuild from :meth:`get_state` (a state of the other kind: use
+        :func:`estimator.sparse_gpdm.gpdm_from_state`, which loads either)."""
         kind = meta.get("kind", "exact")
         if kind != cls.kind:
-            if cls is GPDM:
-                return gpdm_from_state(meta, arrays)
             raise ValueError(f"{cls.__name__} state: kind {kind!r}, expected {cls.kind!r}")
         m = cls(q=meta["q"], balanced=meta["balanced"], kappa=meta["kappa"], max_iter=meta["max_iter"],
                 seed=meta["seed"], cyclic=meta.get("cyclic", False),
@@ -334,35 +333,3 @@ class GPDM:
         m.n_iter_, m.objective_ = int(meta["n_iter"]), float(meta["objective"])
         if m.X_.shape != (m.Y_.shape[0], m.q) or m.lengths_.sum() != m.Y_.shape[0]:
             raise ValueError(f"GPDM state: X {m.X_.shape}, Y {m.Y_.shape}, lengths sum {m.lengths_.sum()} disagree")
-
-
-# --- choosing and loading either kind -------------------------------------------------------------
-SPARSE_ABOVE = 500  # make_gpdm(method="auto"): exact GPDM up to this many frames, sparse above
-KINDS = ("exact", "sparse")
-
-
-def make_gpdm(n_frames: int, method: str = "auto", n_inducing: int | None = None, **kw) -> GPDM:
-    """An unfitted GPDM for ``n_frames`` training frames (all sequences together): the exact
-    :class:`GPDM` for ``method="exact"`` or ("auto") ``n_frames <= SPARSE_ABOVE``, else a
-    :class:`estimator.sparse_gpdm.SparseGPDM` with ``n_inducing`` inducing points (None: its default).
-    ``kw`` are the GPDM keyword arguments (q, balanced, kappa, max_iter, seed, verbose, cyclic, noise_floor;
-    for the sparse one also inducing, approx)."""
-    if method not in ("auto",) + KINDS:
-        raise ValueError(f"make_gpdm: method must be 'auto', 'exact' or 'sparse', got {method!r}")
-    if method == "auto":
-        method = "exact" if int(n_frames) <= SPARSE_ABOVE else "sparse"
-    if method == "exact":
-        return GPDM(**kw)
-    from estimator.sparse_gpdm import SparseGPDM
-    return SparseGPDM(**kw) if n_inducing is None else SparseGPDM(n_inducing=n_inducing, **kw)
-
-
-def gpdm_from_state(meta: dict, arrays: dict) -> GPDM:
-    """Rebuild a fitted GPDM of whichever kind ``get_state`` saved (meta "kind"; none: exact)."""
-    kind = meta.get("kind", "exact")
-    if kind == "exact":
-        return GPDM.from_state(meta, arrays)
-    if kind == "sparse":
-        from estimator.sparse_gpdm import SparseGPDM
-        return SparseGPDM.from_state(meta, arrays)
-    raise ValueError(f"GPDM state: unknown kind {kind!r}; expected one of {', '.join(KINDS)}")

@@ -2,8 +2,8 @@
 
 ``SparseGPDM(q=3, ..., n_inducing=200).fit(sequences)`` has the interface of :class:`estimator.gpdm.GPDM`
 (same keyword arguments, learned attributes, ``predict``/``predict_dynamics``/``simulate``,
-``get_state``/``from_state`` with ``meta["kind"] == "sparse"``); ``estimator.gpdm.make_gpdm(n_frames)``
-picks exact (<= 500 frames) or sparse, ``estimator.gpdm.gpdm_from_state`` loads either.
+``get_state``/``from_state`` with ``meta["kind"] == "sparse"``); ``make_gpdm(n_frames)``
+picks exact (<= 500 frames) or sparse, ``gpdm_from_state`` loads either.
 
 Model: both GPs of the GPDM objective (observation X -> Y W, RBF + noise; dynamics x_t -> x_t+1,
 RBF + linear + noise, weighted by D/q when balanced) are replaced by Titsias' variational (VFE) bound
@@ -363,3 +363,33 @@ class SparseGPDM(GPDM):
             raise ValueError(f"SparseGPDM state: Z has shape {m.Z_.shape}, expected (M, {m.q})")
         m._cache()
         return m
+
+
+# --- choosing and loading either kind -------------------------------------------------------------
+SPARSE_ABOVE = 500  # make_gpdm(method="auto"): exact GPDM up to this many frames, sparse above
+KINDS = ("exact", "sparse")
+
+
+def make_gpdm(n_frames: int, method: str = "auto", n_inducing: int | None = None, **kw) -> GPDM:
+    """An unfitted GPDM for ``n_frames`` training frames (all sequences together): the exact
+    :class:`GPDM` for ``method="exact"`` or ("auto") ``n_frames <= SPARSE_ABOVE``, else a
+    :class:`estimator.sparse_gpdm.SparseGPDM` with ``n_inducing`` inducing points (None: its default).
+    ``kw`` are the GPDM keyword arguments (q, balanced, kappa, max_iter, seed, verbose, cyclic, noise_floor;
+    for the sparse one also inducing, approx)."""
+    if method not in ("auto",) + KINDS:
+        raise ValueError(f"make_gpdm: method must be 'auto', 'exact' or 'sparse', got {method!r}")
+    if method == "auto":
+        method = "exact" if int(n_frames) <= SPARSE_ABOVE else "sparse"
+    if method == "exact":
+        return GPDM(**kw)
+    return SparseGPDM(**kw) if n_inducing is None else SparseGPDM(n_inducing=n_inducing, **kw)
+
+
+def gpdm_from_state(meta: dict, arrays: dict) -> GPDM:
+    """Rebuild a fitted GPDM of whichever kind ``get_state`` saved (meta "kind"; none: exact)."""
+    kind = meta.get("kind", "exact")
+    if kind == "exact":
+        return GPDM.from_state(meta, arrays)
+    if kind == "sparse":
+        return SparseGPDM.from_state(meta, arrays)
+    raise ValueError(f"GPDM state: unknown kind {kind!r}; expected one of {', '.join(KINDS)}")

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from estimator import sparse_gpdm as sparse_module
-from estimator.gpdm import FIT_THREADS, GPDM, SPARSE_ABOVE, blas_limit, gpdm_from_state, make_gpdm, objective
+from estimator.gpdm import FIT_THREADS, GPDM, blas_limit, objective
+from estimator.sparse_gpdm import SPARSE_ABOVE, gpdm_from_state, make_gpdm
 from estimator.sparse_gpdm import SparseGPDM, farthest_points, sparse_objective
 
 
@@ -144,7 +145,7 @@ def test_state_roundtrip_and_loader():
     meta = json.loads(json.dumps(meta))  # JSON-able
     assert meta["kind"] == "sparse" and all(isinstance(v, np.ndarray) for v in arrays.values())
     x = np.random.default_rng(1).standard_normal((4, 3))
-    for m2 in (gpdm_from_state(meta, arrays), GPDM.from_state(meta, arrays), SparseGPDM.from_state(meta, arrays)):
+    for m2 in (gpdm_from_state(meta, arrays), SparseGPDM.from_state(meta, arrays)):
         assert isinstance(m2, SparseGPDM) and m2.n_inducing == 12 and not m2.balanced
         np.testing.assert_allclose(m2.predict(x)[0], m.predict(x)[0])
         np.testing.assert_allclose(m2.predict(x)[1], m.predict(x)[1])
