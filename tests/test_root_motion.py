@@ -142,3 +142,14 @@ def test_constant_velocity_baselines_keep_moving_at_the_last_velocity(name):
         assert y[layout.YAW] == pytest.approx(expect * 0.02, abs=0.006)
     with pytest.raises(ValueError, match="motion"):
         make_tracker(name, _FlatScorer(), None, motion="ballistic")
+
+
+def test_paper_search_spends_the_default_budget_without_root_only_samples():
+    from estimator.trackers import GIDRMBOTracker
+    from tools.experiments import PAPER_SEARCH
+
+    paper, default = GIDRMBOTracker(None, None, **PAPER_SEARCH), GIDRMBOTracker(None, None)
+    assert paper.h_root == 0 and paper.anchor == "latent" and default.h_root > 0
+    assert paper.evaluations_per_frame == default.evaluations_per_frame == 149
+    with pytest.raises(ValueError, match="anchor"):
+        GIDRMBOTracker(None, None, anchor="nearest")

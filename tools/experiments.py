@@ -60,6 +60,9 @@ def make_tracker(name: str, scorer, model: GIDRM | None, budget: int | None = No
     raise ValueError(f"--tracker: unknown tracker {name!r}; expected one of {', '.join(TRACKER_NAMES)}")
 
 
+# GIDRMBO's search as the paper has it: the linear search centred by eq. 15 on g(previous estimate), all 16
+# closing samples in the full space (eq. 23), no root-only ones; 149 evaluations per frame like the defaults
+PAPER_SEARCH = {"anchor": "latent", "h_root": 0, "h_bar": 16}
 READ_BLOCK = 32  # frames of silhouettes decoded at once while tracking (a Zarr chunk holds several frames)
 
 
@@ -151,10 +154,12 @@ def read_run(path) -> dict:
 
 def run_estimation(dataset_dir, out, tracker: str = "gidrmbo", model_path=None, frames: str | None = None,
                    resolution=(160, 120), backend: str = "auto", subject: str | None = None, coarse: bool = True,
-                   budget: int | None = None, seed: int = 0, progress: bool = True) -> Path:
+                   budget: int | None = None, seed: int = 0, progress: bool = True, paper_search: bool = False) -> Path:
     """Library entry of `gidrmbo estimate`: track a dataset, write a run directory, return its path.
 
-    The scorer's body is ``subject`` (default: the dataset's subject), coarse by default.
+    The scorer's body is ``subject`` (default: the dataset's subject), coarse by default. ``paper_search``
+    runs GIDRMBO's search as the paper has it (:data:`PAPER_SEARCH`; with a ``--root absolute`` model, the
+    paper's setting).
     """
     from render.scorer import Scorer
 
@@ -170,10 +175,11 @@ def run_estimation(dataset_dir, out, tracker: str = "gidrmbo", model_path=None, 
     with Scorer(body, ds.cameras, resolution=resolution, backend=backend) as scorer:
         if budget is None and tracker != "gidrmbo":
             budget = GIDRMBOTracker(model, scorer).evaluations_per_frame if model else 150
-        trk = make_tracker(tracker, scorer, model, budget=budget, seed=seed, fps=ds.fps)
+        opts = dict(PAPER_SEARCH) if paper_search and tracker == "gidrmbo" else {}
+        trk = make_tracker(tracker, scorer, model, budget=budget, seed=seed, fps=ds.fps, **opts)
         result = track(ds, trk, start, stop, body.skeleton, progress=progress)
         backend_name = scorer.backend_name
     settings = {"dataset": str(dataset_dir), "tracker": tracker, "model": str(model_path) if model_path else None,
                 "frames": [start, stop], "resolution": list(resolution), "backend": backend_name,
-                "scorer_body": body.name, "seed": seed, "budget": budget}
+                "scorer_body": body.name, "seed": seed, "budget": budget, "paper_search": bool(paper_search)}
     return write_run(out, result, settings)

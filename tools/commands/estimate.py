@@ -8,7 +8,8 @@ def estimate(args) -> int:
 
     out = run_estimation(args.dataset, args.out, tracker=args.tracker, model_path=args.model, frames=args.frames,
                          resolution=parse_resolution(args.resolution), backend=args.backend, subject=args.subject,
-                         coarse=not args.full_body, budget=args.budget, seed=args.seed, progress=not args.quiet)
+                         coarse=not args.full_body, budget=args.budget, seed=args.seed, progress=not args.quiet,
+                         paper_search=args.paper_search)
     r = read_run(out)
     s = r["summary"]
     print(f"wrote {out}: {args.tracker} over {s['frames']} frames, {r['evaluations_per_frame']:.0f} evaluations/frame, "
@@ -34,6 +35,9 @@ def register(sub) -> None:
     p.add_argument("--full-body", action="store_true", help="score with the full mesh instead of the coarse one")
     p.add_argument("--budget", type=int, help="objective evaluations per frame for baselines "
                                               "(default: the same as GIDRMBO's)")
+    p.add_argument("--paper-search", action="store_true",
+                   help="GIDRMBO's search as the paper has it (eq. 15 centre, 16 fine-tuning samples, no root-only "
+                        "ones); with a `train --root absolute` model, the paper's setting")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="run directory to write")
     p.add_argument("--quiet", action="store_true")
