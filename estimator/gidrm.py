@@ -77,7 +77,7 @@ def root_from_features(F: np.ndarray, lever_mm: float) -> np.ndarray:
 # roll moves a body point about one pelvis height per radian)
 REL_TAU_S = 1.0 / 30.0
 REL_LEVER = 1.0
-_REL_WEIGHTS = np.array([REL_TAU_S, REL_TAU_S, 1.0, REL_LEVER * REL_TAU_S, REL_LEVER, REL_LEVER])
+_REL_WEIGHTS = np.array([REL_TAU_S, REL_TAU_S, REL_TAU_S, REL_LEVER * REL_TAU_S, REL_LEVER, REL_LEVER])
 ROOT_MODES = ("relative", "absolute")
 
 

@@ -6,7 +6,8 @@ A root sequence (n, 6) = pelvis position (x, y, z mm, world), yaw, pitch, roll (
 
     [v_forward, v_side]  pelvis velocity over the floor from frame t-1 to t, in the heading frame of
                          frame t-1 (forward = along yaw, side = 90 deg to its left), in pelvis heights/s;
-    z                    pelvis height above the floor, in pelvis heights;
+    v_z                  vertical pelvis velocity, pelvis heights/s (the height is carried from the last
+                         estimate, so a body shorter or taller than the scorer's keeps its own level);
     yaw_rate             wrap(yaw_t - yaw_t-1) * fps, rad/s;
     pitch, roll          rad, as they are.
 
@@ -18,6 +19,11 @@ are per second, so integration uses the frame time of the data being tracked.
 :func:`integrate` inverts :func:`root_motion` exactly (backward differences): given the root of frame
 t-1 and the motion vector of frame t it returns the root of frame t. Frame 0 has no predecessor and
 takes frame 1's velocities (a one-frame sequence gets zero velocity).
+
+Vertical velocity rather than height: with truth MH tracked by the S1 body, an absolute height in S1
+pelvis heights held the estimate 52-62 mm above the truth on every walk trial (walk-1..3 GIDRMBO 124 /
+105 / 96 mm); as a velocity, with 10 mm of height in the tracker's root-only correction, 112 / 85 / 76 mm
+(2 seeds), and on truth S1 33.5 against 34.1 mm (3 seeds).
 
 Measured on DeepMimic long_walk1 (real, turning walk, 30 Hz): the absolute root's closure gap over one
 gait cycle is 20-90 median steps (the body has moved on), this representation's 1-3 (the cycle comes
@@ -41,15 +47,15 @@ def root_motion(Yr, fps: float, height_mm: float) -> np.ndarray:
         raise ValueError(f"root_motion: fps and height_mm must be positive, got {fps}, {height_mm}")
     n = len(Yr)
     M = np.zeros((n, 6))
-    M[:, 2] = Yr[:, 2] / height_mm
     M[:, 4:6] = Yr[:, 4:6]
     if n >= 2:
+        M[1:, 2] = np.diff(Yr[:, 2]) * fps / height_mm
         d = np.diff(Yr[:, 0:2], axis=0)
         c, s = np.cos(Yr[:-1, 3]), np.sin(Yr[:-1, 3])
         M[1:, 0] = (c * d[:, 0] + s * d[:, 1]) * fps / height_mm
         M[1:, 1] = (-s * d[:, 0] + c * d[:, 1]) * fps / height_mm
         M[1:, 3] = layout.wrap_angle(np.diff(Yr[:, 3])) * fps
-        M[0, [0, 1, 3]] = M[1, [0, 1, 3]]
+        M[0, 0:4] = M[1, 0:4]
     return M
 
 
@@ -64,7 +70,7 @@ def integrate(root_prev, M, dt: float, height_mm: float) -> np.ndarray:
     out = np.empty((len(M), 6))
     out[:, 0] = r[0] + (c * M[:, 0] - s * M[:, 1]) * dt * height_mm
     out[:, 1] = r[1] + (s * M[:, 0] + c * M[:, 1]) * dt * height_mm
-    out[:, 2] = M[:, 2] * height_mm
+    out[:, 2] = r[2] + M[:, 2] * dt * height_mm
     out[:, 3] = layout.wrap_angle(r[3] + M[:, 3] * dt)
     out[:, 4:6] = M[:, 4:6]
     return out[0] if single else out
@@ -72,11 +78,11 @@ def integrate(root_prev, M, dt: float, height_mm: float) -> np.ndarray:
 
 def integrate_sequence(root0, M, dt: float, height_mm: float) -> np.ndarray:
     """A whole root sequence (n, 6) from its first root (6,) and the motion vectors M (n, 6) of every
-    frame (M[0] is not used: frame 0 is ``root0`` except for its z, pitch and roll, taken from M[0])."""
+    frame (frame 0 is ``root0`` except for its pitch and roll, taken from M[0])."""
     M = np.asarray(M, dtype=np.float64)
     out = np.empty((len(M), 6))
     out[0] = np.asarray(root0, dtype=np.float64)
-    out[0, 2], out[0, 4:6] = M[0, 2] * height_mm, M[0, 4:6]
+    out[0, 4:6] = M[0, 4:6]
     for t in range(1, len(M)):
         out[t] = integrate(out[t - 1], M[t], dt, height_mm)
     return out

@@ -100,7 +100,7 @@ class GIDRMBOTracker(_Tracker):
     default the model's) for the scorer body's pelvis height. The search starts from the latent of the
     last step, g(motion from y_t-2 to y_t-1); at the first frame, where that is unknown, from the root
     latent of the training frame whose pose is nearest y0's (the same gait phase). After the root search,
-    ``h_root`` samples of the root's position and yaw alone (``sigma_root``: 15 mm, 0.03 rad) are the
+    ``h_root`` samples of the root's position, height and yaw alone (``sigma_root``: 15, 10 mm, 0.03 rad) are the
     free correction of place and heading that the manifold does not give.
 
     ``anchor``: the training frame the linear search is centred on: "data" (default) the frame whose
@@ -120,7 +120,7 @@ class GIDRMBOTracker(_Tracker):
         self.h_root, self.anchor = int(h_root), anchor
         if sigma_root is None:
             sigma_root = np.zeros(layout.STATE_DIM)
-            sigma_root[[0, 1]], sigma_root[layout.YAW] = 15.0, 0.03
+            sigma_root[[0, 1]], sigma_root[2], sigma_root[layout.YAW] = 15.0, ROOT_Z_SIGMA, 0.03
         self.sigma_root = np.asarray(sigma_root, dtype=np.float64)
         self.model, self.params, self.h_bar = model, params, h_bar
         self.sigma_fine = default_sigma(8.0, 0.015, 0.02) if sigma_fine is None else np.asarray(sigma_fine)
@@ -266,6 +266,7 @@ class ParticleFilter(_Tracker):
 
 TRACKERS = {"gidrmbo": GIDRMBOTracker, "pf": ParticleFilter}
 MOTION_MODELS = ("rw", "cv")
+ROOT_Z_SIGMA = 10.0  # mm: the root-only correction's height step (see estimator.rootmotion)
 TRACKER_NAMES = ("gidrmbo", "pf", "apf", "gpf", "pf-cv", "apf-cv", "gpf-cv")  # -cv: constant velocity
 
 

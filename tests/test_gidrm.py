@@ -59,7 +59,9 @@ def test_root_features_roundtrip_and_wrap():
 
 
 def test_yaw_wrap_keeps_the_root_ring_smooth(synth_model):
-    model, Y = synth_model
+    """The paper's absolute root: yaw as (cos, sin) so that the ring does not tear where yaw wraps."""
+    _, Y = synth_model
+    model = GIDRM(max_iter=60, cyclic="both", root="absolute").fit(Motion(Y[::2], 30.0, source="synth"))
     assert np.abs(np.diff(Y[::2, layout.YAW])).max() > np.pi  # the training yaw does wrap
     smooth, gap = ring_steps(model.root_.X_)
     assert smooth < 3
