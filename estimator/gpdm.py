@@ -186,20 +186,25 @@ class GPDM:
         rng = np.random.default_rng(self.seed)
         return X + 1e-4 * rng.standard_normal(X.shape)
 
-    def fit(self, sequences) -> "GPDM":
-        """Fit to one (N, D) array or a list of (N_i, D) arrays (frames in time order)."""
+    def _prepare(self, sequences) -> tuple[np.ndarray, np.ndarray]:
+        """Set ``mean_``, ``Y_`` (centred) and ``lengths_`` from the training sequences; return the start
+        ``(w0, X0)``: one common scale (the caller's feature scaling is respected) and the PCA of the
+        scaled data."""
         seqs = _as_sequences(sequences)
         Y = np.vstack(seqs)
-        N, D = Y.shape
-        if N < 3:
-            raise ValueError(f"GPDM.fit: need at least 3 frames in all, got {N}")
+        if len(Y) < 3:
+            raise ValueError(f"GPDM.fit: need at least 3 frames in all, got {len(Y)}")
         self.mean_ = Y.mean(axis=0)
         self.Y_ = Y - self.mean_
         self.lengths_ = np.array([len(s) for s in seqs], dtype=int)
-        # start: one common scale (the caller's feature scaling is respected), PCA of the scaled data
         rms = float(np.sqrt(np.mean(self.Y_ ** 2)))
-        w0 = np.full(D, 1.0 / rms if rms > 0 else 1.0)
-        X0 = self._pca_start(self.Y_, w0)
+        w0 = np.full(Y.shape[1], 1.0 / rms if rms > 0 else 1.0)
+        return w0, self._pca_start(self.Y_, w0)
+
+    def fit(self, sequences) -> "GPDM":
+        """Fit to one (N, D) array or a list of (N_i, D) arrays (frames in time order)."""
+        w0, X0 = self._prepare(sequences)
+        N, D = self.Y_.shape
         q = self.q
         theta0 = np.concatenate([X0.ravel(), np.log([1.0, 100.0]), np.log([1.0, 1.0, 1.0, 1e3]), np.log(w0)])
         nX = N * q

@@ -60,7 +60,7 @@ import scipy.optimize as so
 from tqdm.auto import tqdm
 
 from estimator import kernels as kr
-from estimator.gpdm import GPDM, N_ALPHA, N_BETA, _as_sequences, blas_limit, dynamics_indices
+from estimator.gpdm import GPDM, N_ALPHA, N_BETA, blas_limit, dynamics_indices
 
 JITTER = 1e-6  # added to the RBF part of K_uu (relative to the RBF amplitude): part of the model, differentiated
 APPROXES = ("vfe", "dtc")
@@ -224,17 +224,8 @@ class SparseGPDM(GPDM):
 
     def fit(self, sequences) -> "SparseGPDM":
         """Fit to one (N, D) array or a list of (N_i, D) arrays (frames in time order)."""
-        seqs = _as_sequences(sequences)
-        Y = np.vstack(seqs)
-        N, D = Y.shape
-        if N < 3:
-            raise ValueError(f"GPDM.fit: need at least 3 frames in all, got {N}")
-        self.mean_ = Y.mean(axis=0)
-        self.Y_ = Y - self.mean_
-        self.lengths_ = np.array([len(s) for s in seqs], dtype=int)
-        rms = float(np.sqrt(np.mean(self.Y_ ** 2)))
-        w0 = np.full(D, 1.0 / rms if rms > 0 else 1.0)
-        X0 = self._pca_start(self.Y_, w0)
+        w0, X0 = self._prepare(sequences)
+        N, D = self.Y_.shape
         q = self.q
         idx = farthest_points(X0, self.n_inducing)
         self.inducing_index_ = idx
