@@ -201,6 +201,18 @@ class GPDM:
         w0 = np.full(Y.shape[1], 1.0 / rms if rms > 0 else 1.0)
         return w0, self._pca_start(self.Y_, w0)
 
+    def _minimize(self, fun, theta0, bounds, desc: str):
+        """L-BFGS-B on ``fun(theta) -> (L, grad)`` for ``max_iter`` iterations, under the BLAS thread limit,
+        with a tqdm bar when ``verbose``."""
+        bar = tqdm(total=self.max_iter, desc=desc, disable=not self.verbose, leave=False)
+        try:
+            with blas_limit():
+                return so.minimize(fun, theta0, jac=True, method="L-BFGS-B", bounds=bounds,
+                                   callback=lambda *_: bar.update(1),
+                                   options={"maxiter": self.max_iter, "maxfun": 2 * self.max_iter + 20})
+        finally:
+            bar.close()
+
     def fit(self, sequences) -> "GPDM":
         """Fit to one (N, D) array or a list of (N_i, D) arrays (frames in time order)."""
         w0, X0 = self._prepare(sequences)
@@ -226,12 +238,7 @@ class GPDM:
             L, dX, dlb, dla, dlw = objective(X, lb, la, lw, Yc, lengths, lam, kappa, cyclic)
             return L, np.concatenate([dX.ravel(), dlb, dla, dlw])
 
-        bar = tqdm(total=self.max_iter, desc=f"GPDM N={N} D={D}", disable=not self.verbose, leave=False)
-        with blas_limit():
-            res = so.minimize(fun, theta0, jac=True, method="L-BFGS-B", bounds=bounds,
-                              callback=lambda *_: bar.update(1),
-                              options={"maxiter": self.max_iter, "maxfun": 2 * self.max_iter + 20})
-        bar.close()
+        res = self._minimize(fun, theta0, bounds, f"GPDM N={N} D={D}")
         th = res.x
         self.X_ = th[:nX].reshape(N, q).copy()
         self.beta_ = np.exp(th[nX:nX + N_BETA])

@@ -56,11 +56,9 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.linalg as sla
-import scipy.optimize as so
-from tqdm.auto import tqdm
 
 from estimator import kernels as kr
-from estimator.gpdm import GPDM, N_ALPHA, N_BETA, blas_limit, dynamics_indices
+from estimator.gpdm import GPDM, N_ALPHA, N_BETA, dynamics_indices
 
 JITTER = 1e-6  # added to the RBF part of K_uu (relative to the RBF amplitude): part of the model, differentiated
 APPROXES = ("vfe", "dtc")
@@ -257,12 +255,7 @@ class SparseGPDM(GPDM):
             np.add.at(dX, idx, dZ)
             return L, np.concatenate([dX.ravel(), dlb, dla, dlw])
 
-        bar = tqdm(total=self.max_iter, desc=f"sparse GPDM N={N} M={M} D={D}", disable=not self.verbose, leave=False)
-        with blas_limit():
-            res = so.minimize(fun, theta0, jac=True, method="L-BFGS-B", bounds=bounds,
-                              callback=lambda *_: bar.update(1),
-                              options={"maxiter": self.max_iter, "maxfun": 2 * self.max_iter + 20})
-        bar.close()
+        res = self._minimize(fun, theta0, bounds, f"sparse GPDM N={N} M={M} D={D}")
         X, Z, lb, la, lw = unpack(res.x)
         self.X_, self.Z_ = X.copy(), Z.copy()
         self.beta_, self.alpha_, self.w_ = np.exp(lb), np.exp(la), np.exp(lw)
