@@ -171,9 +171,16 @@ class SubVectorModel:
             out, var = out[0], var[0]
         return out, var
 
+    @property
+    def training_features_(self) -> np.ndarray:
+        """The scaled features of the training frames (N, n_features), in time order."""
+        if getattr(self, "_train_F", None) is None or self._train_F[0] is not self.gpdm_:
+            self._train_F = (self.gpdm_, self.gpdm_.Y_ + self.gpdm_.mean_)
+        return self._train_F[1]
+
     def nearest_frame(self, ys) -> int:
         """Index of the training frame whose (scaled) features are nearest those of ``ys`` (dim,)."""
-        d = self.features(ys)[0] - (self.gpdm_.Y_ + self.gpdm_.mean_)
+        d = self.features(ys)[0] - self.training_features_
         return int(np.argmin(np.einsum("nd,nd->n", d, d)))
 
     def next_latent(self, X) -> np.ndarray:
@@ -241,7 +248,7 @@ class GIDRM:
     cycles ties different poses together and breaks the back-mapping, hence the check.
     ``noise_floor`` see :class:`GPDM`; ``seed``; ``verbose`` shows tqdm bars.
     ``root``: "relative" (default) models the root as motion (:mod:`estimator.rootmotion`: velocity in
-    the heading frame, yaw rate, height, pitch, roll, lengths in pelvis heights), so the model does not
+    the heading frame, vertical velocity, yaw rate, pitch, roll, lengths in pelvis heights), so the model does not
     depend on where the person walks or which way they head; "absolute" is the paper's root (position and
     heading in the world), which only tracks a test motion that retraces the training path.
     ``fps``: the frame rate of training arrays that are not :class:`Motion` objects (Motions carry theirs).

@@ -96,7 +96,7 @@ class GIDRMBOTracker(_Tracker):
 
     With a relative root (the model's default, :mod:`estimator.rootmotion`) the root search runs over
     root *motion*: a latent point maps to the step from the previous estimate (velocity in its heading
-    frame, yaw rate, height, pitch, roll), integrated over ``1 / fps`` s (``fps``: the data's frame rate,
+    frame, vertical velocity, yaw rate, pitch, roll), integrated over ``1 / fps`` s (``fps``: the data's frame rate,
     default the model's) for the scorer body's pelvis height. The search starts from the latent of the
     last step, g(motion from y_t-2 to y_t-1); at the first frame, where that is unknown, from the root
     latent of the training frame whose pose is nearest y0's (the same gait phase). After the root search,
@@ -157,7 +157,7 @@ class GIDRMBOTracker(_Tracker):
                 i = int(np.argmin(np.linalg.norm(pose.X_ - pose.transform(self.y_[pose.slice]), axis=1)))
             i = min(i, len(root.X_) - 1)
             self.x_step_ = root.X_[i].copy()
-            self.m_step_ = root.from_features((root.gpdm_.Y_ + root.gpdm_.mean_)[i:i + 1])[0]
+            self.m_step_ = root.from_features(root.training_features_[i:i + 1])[0]
 
     def _root_step(self, root_prev: np.ndarray):
         """f of the relative root: latent steps (m, q) -> roots (m, 6) of the next frame from ``root_prev``."""
