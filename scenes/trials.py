@@ -10,17 +10,21 @@
 | jog-1 | humanoid3d_jog, one captured cycle looped | 0-1.4 of the loop | straight, along a diagonal |
 | jog-2 | humanoid3d_jog, one captured cycle looped | 1.8-3.2 of the loop | straight, the other way |
 | jog-train | humanoid3d_run, one captured cycle looped | 0-4 of the loop | training only (3.6 m/s) |
+| jog-train-cmu | CMU 02_03.bvh (cgspeed BVH) | 0.034-end (1.4 s) | training only (2.6 m/s, another subject) |
 
 Honesty notes. The walk trials are disjoint stretches of two real 120 Hz takes. The only real jog is a
 single cleaned DeepMimic cycle (0.87 s): jog-1 and jog-2 are disjoint *time* windows of that cycle
 looped, so they repeat the same captured strides at different phases and headings; training for
-jogging therefore uses a different capture (the run cycle), never the jog's frames.
+jogging therefore uses different captures, never the jog's frames: the DeepMimic run cycle (3.6 m/s)
+and the CMU jog 02_03 (2.6 m/s; its first motion line is the cgspeed T-pose reference, so the window
+starts at 0.034 s, one frame at 30 Hz).
 
 Every trial is resampled at the source level to the requested rate, retargeted to the subject,
 and moved rigidly on the floor: turned about the vertical (the jogs, to run ~4 m along a diagonal),
 then its root path's bounding box centred on the world origin (the capture area's centre).
-Source clips come from the development data folder (:func:`scenes.assets.shared_data_dir`), or for
-``humanoid3d_run`` and ``humanoid3d_walk`` from the fetched pybullet_data asset.
+Source clips come from the development data folder (:func:`scenes.assets.shared_data_dir`; DeepMimic
+clips in ``motions/deepmimic/``, BVH takes in ``motions/cmu/``), or for ``humanoid3d_run`` and
+``humanoid3d_walk`` from the fetched pybullet_data asset.
 """
 from __future__ import annotations
 
@@ -35,7 +39,7 @@ from scenes.motion import Motion
 @dataclass(frozen=True)
 class Trial:
     name: str
-    clip: str  # DeepMimic clip file name
+    clip: str  # DeepMimic clip (.txt) or CMU BVH take (.bvh) file name
     start_s: float
     stop_s: float | None  # None = to the end of the take
     loop_cycles: int = 0  # >0: the clip is one cycle, looped this many times first
@@ -58,20 +62,27 @@ TRIALS: dict[str, Trial] = {t.name: t for t in (
           description="training window: real walking, take 2, 6 s to the end"),
     Trial("jog-train", "humanoid3d_run.txt", 0.0, 4.0, loop_cycles=6, training=True,
           description="training window for jogging: the run cycle (another capture) looped, 0-4 s"),
+    Trial("jog-train-cmu", "02_03.bvh", 0.034, None, training=True,
+          description="training window for jogging: CMU subject 2's jog (cgspeed BVH), after its T-pose line"),
 )}
 TEST_TRIALS = tuple(n for n, t in TRIALS.items() if not t.training)
 TRAINING_WINDOWS = tuple(n for n, t in TRIALS.items() if t.training)
 
 
+def _is_bvh(clip: str) -> bool:
+    return clip.lower().endswith(".bvh")
+
+
 def clip_path(clip: str):
     """The clip file: development data first, then the fetched pybullet_data asset (if it has it)."""
     sd = assets.shared_data_dir()
-    if sd is not None and (sd / "motions" / "deepmimic" / clip).is_file():
-        return sd / "motions" / "deepmimic" / clip
+    folder = "cmu" if _is_bvh(clip) else "deepmimic"
+    if sd is not None and (sd / "motions" / folder / clip).is_file():
+        return sd / "motions" / folder / clip
     if any(m.endswith("/" + clip) for m in assets.ASSETS["deepmimic"].files):
         return assets.path("deepmimic", clip)
     raise FileNotFoundError(f"trial clip {clip} not found: it is development data (set GIDRMBO_SHARED_DATA "
-                            f"or provide ../shared/data/motions/deepmimic/)")
+                            f"or provide ../shared/data/motions/{folder}/)")
 
 
 def source_window(name: str, fps: float) -> tuple[int, int]:
@@ -92,10 +103,22 @@ def get_trial(name: str) -> Trial:
 
 
 def _take(t: Trial):
+    """The trial's source take, looped when it is one cycle."""
+    if _is_bvh(t.clip):
+        return importers.read_bvh(clip_path(t.clip))[0]
     take = importers.read_deepmimic(clip_path(t.clip))
-    if t.loop_cycles:
-        take = importers.loop_take(take, t.loop_cycles)
-    return take
+    return importers.loop_take(take, t.loop_cycles) if t.loop_cycles else take
+
+
+def _retargeted(t: Trial, fps: float, subject: str) -> tuple[np.ndarray, dict]:
+    """The whole source take at ``fps`` retargeted to ``subject``: poses (T, 40) and the facts of the
+    import (format, scale, floor, what each DOF comes from, attribution)."""
+    if _is_bvh(t.clip):
+        m = importers.load_bvh(clip_path(t.clip), fps, subject)
+        return m.poses, {"format": "bvh", **m.meta}
+    Y, facts = importers.retarget(_take(t).resample(fps), importers.DEEPMIMIC_MAP, subject)
+    return Y, {"format": "deepmimic", **facts, "dof_sources": importers.DOF_SOURCES["deepmimic"],
+               "attribution": assets.attributions()["deepmimic-shared"]["attribution"] + f" (clip {t.clip})"}
 
 
 def make_trial(name: str, frames: int | None = None, fps: float = 60.0, subject: str = "S1",
@@ -103,8 +126,7 @@ def make_trial(name: str, frames: int | None = None, fps: float = 60.0, subject:
     """The trial's motion for ``subject`` at ``fps`` (``frames=None``: the whole window; else its first
     ``frames``). Real data: ``seed`` changes nothing and is only recorded."""
     t = get_trial(name)
-    take = _take(t).resample(fps)
-    Y, facts = importers.retarget(take, importers.DEEPMIMIC_MAP, subject)
+    Y, facts = _retargeted(t, fps, subject)
     a, b = source_window(name, fps)
     b = min(b, len(Y))
     if frames is not None:
@@ -119,12 +141,10 @@ def make_trial(name: str, frames: int | None = None, fps: float = 60.0, subject:
         W[:, layout.YAW] = layout.wrap_angle(W[:, layout.YAW] + np.deg2rad(t.turn_deg))
     centre = 0.5 * (W[:, 0:2].min(axis=0) + W[:, 0:2].max(axis=0))
     W[:, 0:2] -= centre
-    meta = {"format": "deepmimic", "trial": name, "clip": t.clip, "training": t.training,
+    meta = {"trial": name, "clip": t.clip, "training": t.training,
             "window_frames": [a, b], "window_s": [a / fps, b / fps], "looped_cycles": t.loop_cycles,
             "turned_deg": t.turn_deg, "then_moved_mm": (-centre).tolist(), "seed": int(seed),
-            "description": t.description, **facts,
-            "dof_sources": importers.DOF_SOURCES["deepmimic"],
-            "attribution": assets.attributions()["deepmimic-shared"]["attribution"] + f" (clip {t.clip})"}
+            "description": t.description, **facts}
     if t.loop_cycles:
         meta["note"] = "one captured cycle looped: windows of the same loop repeat the same strides"
     return Motion(W, fps, subject, f"trial {name}: {t.clip}[{a / fps:.2f}s:{b / fps:.2f}s]", meta)

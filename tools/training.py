@@ -20,7 +20,7 @@ DEFAULT_FPS = 30.0
 # 320 frames (8 cycles) 49 (walk-1, -2 only) / 166. More cycles cover the test poses better (f(g(y)) of
 # walk-1 91 -> 48 mm from 80 to 320 frames), but the search around the nearest training frame does worse.
 DEFAULT_MAX_FRAMES = 80
-ACTIVITIES = {"walk": ("walk-train", "walk-train-2"), "jog": ("jog-train",)}
+ACTIVITIES = {"walk": ("walk-train", "walk-train-2"), "jog": ("jog-train-cmu",)}
 
 
 def default_sources(activity: str = "walk", fps: float = DEFAULT_FPS, subject: str = "S1") -> list[Motion]:
