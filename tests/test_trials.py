@@ -71,3 +71,19 @@ def test_trials_are_plausible_and_in_the_capture_area(name, lo, hi):
     assert m.window(0, 50).poses.shape == (50, 40)
     with pytest.raises(ValueError, match="field 'frames'"):
         trials.make_trial(name, frames=100000)
+
+
+@pytest.mark.skipif(SHARED is None or not (SHARED / "motions" / "cmu" / "02_03.bvh").is_file(),
+                    reason="shared CMU BVH takes absent (set GIDRMBO_SHARED_DATA or ../shared/data)")
+def test_cmu_jog_training_window_leaves_out_the_tpose_line_and_jogs():
+    """The BVH training window starts after the cgspeed T-pose reference line: no jump between its
+    first two frames, a jogging speed, and the knees bend as in a jog."""
+    m = trials.make_trial("jog-train-cmu", fps=30.0)
+    full = importers.load_bvh(trials.clip_path("02_03.bvh"), 30.0, "S1")
+    P, F = m.poses[:, layout.POSE], full.poses[:, layout.POSE]
+    steps = np.abs(np.diff(P, axis=0)).max(axis=1)  # radians per frame, largest joint
+    assert steps[0] <= 1.2 * np.median(steps)  # a jogging step, not a jump
+    assert np.abs(F[1] - F[0]).max() > 4 * np.median(steps)  # the reference line is a jump
+    stats = importers.gait_stats(m)
+    assert 2.0 < stats["speed_mps"] < 3.2
+    assert m.meta["format"] == "bvh" and "mocap.cs.cmu.edu" in m.meta["attribution"]
