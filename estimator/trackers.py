@@ -159,6 +159,19 @@ class GIDRMBOTracker(_Tracker):
             self.x_step_ = root.X_[i].copy()
             self.m_step_ = root.from_features(root.training_features_[i:i + 1])[0]
 
+    # hook for estimator.initialise / estimator.activities (re-starts, activity switches)
+    def resume(self, y, y_before=None) -> None:
+        """Go on from the estimate ``y`` (40,) mid-track, keeping the evaluation count, history and random
+        stream: as :meth:`init`, or, given the estimate before it ``y_before``, with the root search centred
+        on the latent of the step ``y_before -> y``."""
+        evaluations, history, rng = self.evaluations, self.history_, self.rng_
+        self.init(y)
+        self.evaluations, self.history_, self.rng_ = evaluations, history, rng
+        if y_before is not None:
+            self.y_prev_ = layout.validate_poses(y_before, where="resume: y_before")[0].copy()
+            if self._relative:
+                self._observe_step(self.y_prev_[layout.ROOT], self.y_[layout.ROOT])
+
     def _root_step(self, root_prev: np.ndarray):
         """f of the relative root: latent steps (m, q) -> roots (m, 6) of the next frame from ``root_prev``."""
         h, dt, sub = self._height_mm, 1.0 / self.fps, self.model.root_

@@ -63,21 +63,30 @@ def make_tracker(name: str, scorer, model: GIDRM | None, budget: int | None = No
 # GIDRMBO's search as the paper has it: the linear search centred by eq. 15 on g(previous estimate), all 16
 # closing samples in the full space (eq. 23), no root-only ones; 149 evaluations per frame like the defaults
 PAPER_SEARCH = {"anchor": "latent", "h_root": 0, "h_bar": 16}
+INIT_MODES = ("truth", "auto")  # the first pose: from the truth (the paper's) or from the silhouettes alone
 READ_BLOCK = 32  # frames of silhouettes decoded at once while tracking (a Zarr chunk holds several frames)
 
 
 def track(dataset, tracker, start: int, stop: int, skeleton: Skeleton, progress: bool = True,
-          occlude=None) -> dict:
-    """Run ``tracker`` over frames [start, stop) of ``dataset`` (initialised from the truth at ``start``).
+          occlude=None, init: str = "truth") -> dict:
+    """Run ``tracker`` over frames [start, stop) of ``dataset``, initialised from the truth at ``start``
+    (``init='truth'``, the paper's) or from that frame's silhouettes alone (``init='auto'``: a
+    :class:`estimator.initialise.SelfStartingTracker`, whose start cost is frame 0's evaluations).
 
     The error of a frame is the HumanEva one: the 15 markers of the estimate (forward kinematics with
     the tracker's ``skeleton``) against the dataset's true 3D markers, mean distance in mm.
     ``occlude(t, masks) -> masks`` may blank or edit the observation of frame t.
     """
     truth = np.asarray(dataset.poses[start:stop])
-    tracker.init(truth[0])
-    est = [truth[0].copy()]
-    evals = [0]
+    if init not in INIT_MODES:
+        raise ValueError(f"--init: expected one of {', '.join(INIT_MODES)}, got {init!r}")
+    if init == "auto":
+        first = list(np.asarray(dataset.silhouettes[start]))
+        est = [tracker.start(occlude(start, first) if occlude is not None else first)]
+    else:
+        tracker.init(truth[0])
+        est = [truth[0].copy()]
+    evals = [tracker.evaluations]
     t0 = time.perf_counter()
     block, block_start = None, None
     for t in tqdm(range(start + 1, stop), desc=type(tracker).__name__, disable=not progress, unit="frame"):
@@ -94,8 +103,11 @@ def track(dataset, tracker, start: int, stop: int, skeleton: Skeleton, progress:
     est = np.array(est)
     true_markers = np.asarray(dataset.markers3d[start:stop])
     err = np.linalg.norm(markers(est, skeleton) - true_markers, axis=-1).mean(axis=-1)
-    return {"estimates": est, "truth": truth, "errors_mm": err, "evaluations": np.array(evals),
-            "seconds": seconds}
+    out = {"estimates": est, "truth": truth, "errors_mm": err, "evaluations": np.array(evals), "seconds": seconds}
+    for key, attr in (("starts", "starts_"), ("activities", "activities_")):  # self-starting / multi-activity
+        if hasattr(tracker, attr):
+            out[key] = list(getattr(tracker, attr))
+    return out
 
 
 def write_run(out, result: dict, settings: dict) -> Path:
@@ -130,6 +142,12 @@ def _fill_run(tmp: Path, result: dict, settings: dict) -> None:
            "errors_mm": [float(e) for e in err], "evaluations": [int(e) for e in result["evaluations"]],
            "evaluations_per_frame": float(np.mean(result["evaluations"][1:])) if frames else 0.0,
            "seconds": result["seconds"], "seconds_per_frame": result["seconds"] / max(frames, 1)}
+    if "starts" in result:  # the start's and every re-start's cost, counted in the budget comparison
+        doc["starts"] = result["starts"]
+        doc["restart_frames"] = [int(s["frame"]) for s in result["starts"] if s["reason"] != "start"]
+        doc["evaluations_per_frame_with_starts"] = float(np.sum(result["evaluations"]) / max(frames, 1))
+    if "activities" in result:  # the activity the tracker believes in, per frame
+        doc["activities"] = result["activities"]
     (tmp / "run.json").write_text(json.dumps(doc, indent=2))
 
 
@@ -154,17 +172,24 @@ def read_run(path) -> dict:
 
 def run_estimation(dataset_dir, out, tracker: str = "gidrmbo", model_path=None, frames: str | None = None,
                    resolution=(160, 120), backend: str = "auto", subject: str | None = None, coarse: bool = True,
-                   budget: int | None = None, seed: int = 0, progress: bool = True, paper_search: bool = False) -> Path:
+                   budget: int | None = None, seed: int = 0, progress: bool = True, paper_search: bool = False,
+                   init: str = "truth", restart: bool = True) -> Path:
     """Library entry of `gidrmbo estimate`: track a dataset, write a run directory, return its path.
 
     The scorer's body is ``subject`` (default: the dataset's subject), coarse by default. ``paper_search``
     runs GIDRMBO's search as the paper has it (:data:`PAPER_SEARCH`; with a ``--root absolute`` model, the
-    paper's setting).
+    paper's setting). ``init='auto'`` starts GIDRMBO from the first frame's silhouettes alone and lets it
+    start again by itself when it loses the body (``restart``; :mod:`estimator.initialise`).
     """
     from render.scorer import Scorer
 
     if Path(out).exists() and not _is_run_dir(Path(out)):  # before any work, not after
         raise FileExistsError(f"{out}: exists and is not a gidrmbo run directory; choose another --out")
+    if init not in INIT_MODES:
+        raise ValueError(f"--init: expected one of {', '.join(INIT_MODES)}, got {init!r}")
+    if init == "auto" and tracker != "gidrmbo":
+        raise ValueError(f"--init auto: needs --tracker gidrmbo (its model's training poses seed the search), "
+                         f"got {tracker!r}")
     ds = open_dataset(dataset_dir)
     start, stop = parse_window(frames, ds.n_frames, "--frames")
     if stop - start < 2:
@@ -177,9 +202,14 @@ def run_estimation(dataset_dir, out, tracker: str = "gidrmbo", model_path=None, 
             budget = GIDRMBOTracker(model, scorer).evaluations_per_frame if model else 150
         opts = dict(PAPER_SEARCH) if paper_search and tracker == "gidrmbo" else {}
         trk = make_tracker(tracker, scorer, model, budget=budget, seed=seed, fps=ds.fps, **opts)
-        result = track(ds, trk, start, stop, body.skeleton, progress=progress)
+        if init == "auto":
+            from estimator.initialise import SelfStartingTracker
+
+            trk = SelfStartingTracker(trk, restart=restart, seed=seed)
+        result = track(ds, trk, start, stop, body.skeleton, progress=progress, init=init)
         backend_name = scorer.backend_name
     settings = {"dataset": str(dataset_dir), "tracker": tracker, "model": str(model_path) if model_path else None,
                 "frames": [start, stop], "resolution": list(resolution), "backend": backend_name,
-                "scorer_body": body.name, "seed": seed, "budget": budget, "paper_search": bool(paper_search)}
+                "scorer_body": body.name, "seed": seed, "budget": budget, "paper_search": bool(paper_search),
+                "init": init, "restart": bool(restart and init == "auto")}
     return write_run(out, result, settings)

@@ -9,9 +9,14 @@ def estimate(args) -> int:
     out = run_estimation(args.dataset, args.out, tracker=args.tracker, model_path=args.model, frames=args.frames,
                          resolution=parse_resolution(args.resolution), backend=args.backend, subject=args.subject,
                          coarse=not args.full_body, budget=args.budget, seed=args.seed, progress=not args.quiet,
-                         paper_search=args.paper_search)
+                         paper_search=args.paper_search, init=args.init, restart=not args.no_restart)
     r = read_run(out)
     s = r["summary"]
+    starts = r.get("starts")
+    if starts:
+        print(f"start from the silhouettes: {starts[0]['evaluations']} evaluations; re-starts at frames "
+              f"{r['restart_frames'] or 'none'}; {r['evaluations_per_frame_with_starts']:.0f} evaluations/frame "
+              f"with the starts")
     print(f"wrote {out}: {args.tracker} over {s['frames']} frames, {r['evaluations_per_frame']:.0f} evaluations/frame, "
           f"error mean {s['mean_mm']:.1f} mm, std {s['std_mm']:.1f}, max {s['max_mm']:.1f} "
           f"({r['seconds_per_frame']:.3f} s/frame, {r['settings']['backend']} scorer)")
@@ -21,7 +26,7 @@ def estimate(args) -> int:
 def register(sub) -> None:
     p = sub.add_parser("estimate", help="track a dataset with GIDRMBO or a baseline; write a run directory",
                        description="Estimate the 40-dim poses of a dataset from its silhouettes, frame 0 from the "
-                                   "truth (as in the paper), and measure the 15-marker error in mm.")
+                                   "truth (as in the paper) or from its silhouettes (--init auto), and measure the 15-marker error in mm.")
     p.add_argument("dataset", help="dataset directory (gidrmbo generate)")
     from estimator.trackers import TRACKER_NAMES
 
@@ -38,6 +43,11 @@ def register(sub) -> None:
     p.add_argument("--paper-search", action="store_true",
                    help="GIDRMBO's search as the paper has it (eq. 15 centre, 16 fine-tuning samples, no root-only "
                         "ones); with a `train --root absolute` model, the paper's setting")
+    p.add_argument("--init", choices=("truth", "auto"), default="truth",
+                   help="first pose: truth (default, the paper's) or auto (from the first frame's silhouettes alone: "
+                        "their triangulated centre and a global search over the model's training poses and headings; "
+                        "the tracker then starts again by itself when it loses the body)")
+    p.add_argument("--no-restart", action="store_true", help="with --init auto: never start again by itself")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="run directory to write")
     p.add_argument("--quiet", action="store_true")

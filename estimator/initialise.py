@@ -1,0 +1,297 @@
+"""Starting without the true first pose, and starting again when the track is lost (issue 11).
+
+Pure math over the scorer's objective, no I/O:
+
+- :func:`root_from_silhouettes`: the pelvis place from the silhouettes alone. Each camera's silhouette
+  centroid (px) is back-projected to a ray; the point nearest every ray (least squares) is the body's
+  centre over the floor (x, y mm); the height is the scorer body's standing pelvis height above the
+  floor z = 0.
+- :func:`global_search`: every training frame of every model (pose and root sub-vector, i.e. every
+  gait phase of every activity) at that place, turned to each of ``headings`` evenly spaced headings,
+  is scored; the best few, and their left/right mirrors, are refined by a few rounds of Gaussian
+  steps of place, heading and gait phase. Returns the pose, its F, the activity and the cost.
+- :class:`LostTrack`: the lost-track test, fed once per frame: F has stayed more than ``f_drop`` below
+  its recent median for ``patience`` frames, or the estimate's pelvis is more than ``max_offset_mm``
+  (over the floor) from the silhouettes' triangulated centre for ``offset_patience`` frames.
+- :class:`SelfStartingTracker`: wraps GIDRMBO (or :class:`estimator.activities.MultiActivityTracker`):
+  ``start(observation)`` starts from the silhouettes alone; every ``step`` checks :class:`LostTrack`
+  and starts again by itself. The frames and evaluation cost of the start and of each re-start are in
+  ``starts_`` and are counted in ``evaluations`` (so the budget comparison includes them).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from scenes import layout
+
+
+def silhouette_centroid(mask) -> np.ndarray | None:
+    """Centroid (u, v) px of a binary mask (H, W), pixel centres at integers; None when empty."""
+    if mask is None:
+        return None
+    m = np.asarray(mask, dtype=bool)
+    if not m.any():
+        return None
+    v, u = np.nonzero(m)
+    return np.array([u.mean(), v.mean()])
+
+
+def triangulate_rays(centres: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """The point (3,) nearest (least squares) to rays through ``centres`` (k, 3) along ``directions``
+    (k, 3); needs k >= 2 rays that are not parallel."""
+    A, b = np.zeros((3, 3)), np.zeros(3)
+    for c, d in zip(centres, directions):
+        d = d / np.linalg.norm(d)
+        P = np.eye(3) - np.outer(d, d)
+        A += P
+        b += P @ c
+    return np.linalg.lstsq(A, b, rcond=None)[0]
+
+
+def silhouette_centre(masks, cameras) -> np.ndarray | None:
+    """The body's centre (3,) world mm triangulated from the silhouette centroids of every camera that
+    sees it (``cameras`` scaled to each mask's size); None with fewer than two views."""
+    C, D = [], []
+    for cam, m in zip(cameras, masks):
+        uv = silhouette_centroid(m)
+        if uv is None:
+            continue
+        h, w = np.shape(m)
+        if (cam.width, cam.height) != (w, h):
+            cam = cam.scaled(w, h)
+        ray_cam = np.linalg.solve(cam.K, np.array([uv[0], uv[1], 1.0]))
+        C.append(cam.center)
+        D.append(cam.R.T @ ray_cam)
+    if len(C) < 2:
+        return None
+    return triangulate_rays(np.array(C), np.array(D))
+
+
+def root_from_silhouettes(masks, cameras, pelvis_height_mm: float) -> np.ndarray | None:
+    """Pelvis position (3,) mm from the silhouettes alone: the triangulated centre over the floor, at the
+    standing pelvis height ``pelvis_height_mm`` above the floor z = 0. None with fewer than two views."""
+    c = silhouette_centre(masks, cameras)
+    if c is None:
+        return None
+    return np.array([c[0], c[1], float(pelvis_height_mm)])
+
+
+def training_poses(model) -> np.ndarray:
+    """Every training frame of a GIDRM as a pose (N, 40) at the origin heading +x: the pose sub-vector's
+    joint angles, the root sub-vector's pitch and roll (a relative root keeps them as they are), the
+    root height 0 (the caller places it)."""
+    pose, root = model.pose_, model.root_
+    P = pose.from_features(pose.training_features_)
+    R = root.from_features(root.training_features_)
+    Y = np.zeros((len(P), layout.STATE_DIM))
+    Y[:, layout.POSE] = P
+    Y[:, 4:6] = R[:, 4:6]
+    return layout.clip_to_limits(Y)
+
+
+@dataclass(frozen=True)
+class StartParams:
+    """The global search's settings. Cost: ``headings`` x the training frames of every model (every
+    ``phase_stride``-th) candidates, then the ``keep`` best and their mirrors (2 keep), then ``rounds`` x
+    ``samples`` steps for each of those 2 keep starts (80 training frames: 960 + 6 + 288 = 1,254)."""
+
+    headings: int = 12  # evenly spaced headings tried, rad
+    phase_stride: int = 1  # every k-th training frame
+    keep: int = 3  # best candidates refined (each also mirrored left/right)
+    rounds: int = 4  # refinement rounds
+    samples: int = 12  # Gaussian steps per start per round
+    sigma_xy_mm: float = 60.0  # refinement step sizes (halved each round)
+    sigma_z_mm: float = 20.0
+    sigma_yaw: float = 0.2
+    sigma_joint: float = 0.03
+
+
+@dataclass
+class StartResult:
+    """A start found from the silhouettes: pose (40,), its F, the model (activity) index, the cost."""
+
+    y: np.ndarray
+    F: float
+    model_index: int
+    evaluations: int
+    centre: np.ndarray = field(repr=False)
+
+
+def global_search(score, models, masks, cameras, pelvis_height_mm: float, params: StartParams = StartParams(),
+                  rng: np.random.Generator | None = None) -> StartResult | None:
+    """The best pose for one frame's silhouettes ``masks`` found without any previous estimate.
+
+    ``score(Y) -> F`` (n,) scores poses (n, 40) against the observed masks; ``models``: GIDRMs (one per
+    activity). The place comes from :func:`root_from_silhouettes`; every training frame of every model
+    (its joint angles, pitch and roll) is tried at every heading; the ``keep`` best and their left/right
+    mirrors are refined by ``rounds`` rounds of Gaussian steps of place, height, heading and joint angles,
+    each round halving the steps (the best of all is returned). None with fewer than two views seen.
+    """
+    rng = np.random.default_rng(0) if rng is None else rng
+    root = root_from_silhouettes(masks, cameras, pelvis_height_mm)
+    if root is None:
+        return None
+    yaws = -np.pi + 2 * np.pi * np.arange(params.headings) / params.headings
+    cands, owner = [], []
+    for k, model in enumerate(models):
+        T = training_poses(model)[::params.phase_stride]
+        C = np.repeat(T, len(yaws), axis=0)
+        C[:, 0:3] = root
+        C[:, layout.YAW] = np.tile(yaws, len(T))
+        cands.append(C)
+        owner.append(np.full(len(C), k))
+    C, owner = np.vstack(cands), np.concatenate(owner)
+    F = np.asarray(score(C), dtype=np.float64)
+    evals = len(C)
+    best = np.argsort(-F)[:params.keep]
+    starts = np.vstack([C[best], layout.mirror(C[best])])
+    start_owner = np.concatenate([owner[best], owner[best]])
+    Fs = np.asarray(score(starts), dtype=np.float64)
+    evals += len(starts)
+    sigma = np.full(layout.STATE_DIM, params.sigma_joint)
+    sigma[0:2], sigma[2], sigma[layout.YAW], sigma[4:6] = params.sigma_xy_mm, params.sigma_z_mm, params.sigma_yaw, 0.02
+    for r in range(params.rounds):
+        s = sigma * 0.5 ** r
+        steps = np.repeat(starts, params.samples, axis=0) + rng.normal(size=(len(starts) * params.samples,
+                                                                             layout.STATE_DIM)) * s
+        steps = layout.clip_to_limits(steps)
+        Fn = np.asarray(score(steps), dtype=np.float64).reshape(len(starts), params.samples)
+        evals += steps.size // layout.STATE_DIM
+        j = np.argmax(Fn, axis=1)
+        better = Fn[np.arange(len(starts)), j] > Fs
+        starts[better] = steps.reshape(len(starts), params.samples, -1)[np.arange(len(starts)), j][better]
+        Fs[better] = Fn[np.arange(len(starts)), j][better]
+    i = int(np.argmax(Fs))
+    return StartResult(starts[i].copy(), float(Fs[i]), int(start_owner[i]), int(evals), root)
+
+
+class LostTrack:
+    """Decides, frame by frame, that the tracker has lost the body.
+
+    ``update(F, offset_mm)`` with the frame's best F and the distance (mm, over the floor) from the
+    estimate's pelvis to the silhouettes' triangulated centre (None: unknown) returns True when F has
+    been more than ``f_drop`` below the median of the last ``window`` accepted frames for ``patience``
+    frames in a row, or the offset above ``max_offset_mm`` for ``offset_patience`` frames in a row.
+    ``reset()`` after a (re-)start.
+    """
+
+    def __init__(self, f_drop: float = 8.0, patience: int = 3, max_offset_mm: float = 350.0,
+                 offset_patience: int = 2, window: int = 15):
+        self.f_drop, self.patience, self.window = float(f_drop), int(patience), int(window)
+        self.max_offset_mm, self.offset_patience = float(max_offset_mm), int(offset_patience)
+        self.reset()
+
+    def reset(self) -> None:
+        self.good_F: list[float] = []
+        self.low, self.far = 0, 0
+
+    def update(self, F: float | None, offset_mm: float | None) -> bool:
+        if F is not None:
+            ref = float(np.median(self.good_F)) if len(self.good_F) >= 3 else None
+            if ref is not None and F < ref - self.f_drop:
+                self.low += 1
+            else:
+                self.low = 0
+                self.good_F = (self.good_F + [float(F)])[-self.window:]
+        if offset_mm is not None and offset_mm > self.max_offset_mm:
+            self.far += 1
+        elif offset_mm is not None:
+            self.far = 0
+        return self.low >= self.patience or self.far >= self.offset_patience
+
+
+class SelfStartingTracker:
+    """A tracker that starts from the silhouettes alone and starts again by itself when it loses the body.
+
+    ``inner``: a :class:`estimator.trackers.GIDRMBOTracker` (its ``model``), or a tracker with ``models``
+    (one GIDRM per activity) whose ``resume(y, activity=k)`` takes the activity the start found. Same
+    interface as every tracker: ``init(y0)`` (a known first pose, no start search), ``start(observation)
+    -> y0`` (the first frame's pose from its silhouettes), ``step(observation) -> y``, ``evaluations``
+    (the inner tracker's plus every start's), ``history_``; ``starts_``: one dict per (re-)start with its
+    frame, evaluations, F and reason ('start', 'F', 'offset').
+    """
+
+    def __init__(self, inner, params: StartParams = StartParams(), lost: LostTrack | None = None,
+                 restart: bool = True, seed: int = 0):
+        self.inner, self.params, self.restart, self.seed = inner, params, bool(restart), seed
+        self.lost = LostTrack() if lost is None else lost
+        self.models = list(getattr(inner, "models", None) or [inner.model])
+
+    @property
+    def scorer(self):
+        return self.inner.scorer
+
+    @property
+    def evaluations(self) -> int:
+        return int(self.inner.evaluations) + self.start_evaluations_
+
+    @property
+    def evaluations_per_frame(self) -> int:
+        return self.inner.evaluations_per_frame
+
+    @property
+    def history_(self) -> list[dict]:
+        return self.inner.history_
+
+    @property
+    def y_(self) -> np.ndarray:
+        return self.inner.y_
+
+    def init(self, y0) -> None:
+        """Start from a known pose (no start search); re-starts stay on."""
+        self.inner.init(y0)
+        self._reset()
+
+    def _reset(self) -> None:
+        self.rng_ = np.random.default_rng(self.seed + 7919)
+        self.start_evaluations_, self.starts_, self.frame_ = 0, [], 0
+        self.lost.reset()
+
+    def _search(self, observation, reason: str) -> StartResult | None:
+        scorer = self.inner.scorer
+        scorer.observe(observation)
+        if not scorer.valid.any():
+            return None
+        h = float(scorer.body.skeleton.subject.standing_pelvis_height)
+        res = global_search(scorer.score, self.models, observation, scorer.cameras, h, self.params, self.rng_)
+        if res is not None:
+            self.start_evaluations_ += res.evaluations
+            self.starts_.append({"frame": self.frame_, "evaluations": res.evaluations, "F": res.F,
+                                 "reason": reason, "activity": res.model_index})
+        return res
+
+    def _resume(self, res: StartResult) -> None:
+        if hasattr(self.inner, "models"):
+            self.inner.resume(res.y, activity=res.model_index)
+        else:
+            self.inner.resume(res.y)
+        self.lost.reset()
+
+    def start(self, observation) -> np.ndarray:
+        """The first frame's pose (40,) from its silhouettes alone (the global search), and start there."""
+        self.inner.init(layout.clip_to_limits(np.zeros(layout.STATE_DIM)))
+        self._reset()
+        res = self._search(observation, "start")
+        if res is None:
+            raise ValueError("start: fewer than two cameras see the body in the first frame; cannot place it")
+        self._resume(res)
+        return res.y.copy()
+
+    def step(self, observation) -> np.ndarray:
+        self.frame_ += 1
+        y = self.inner.step(observation)
+        if not self.restart or not self.inner.scorer.valid.any():
+            return y
+        F = self.history_[-1].get("F") if self.history_ else None
+        centre = silhouette_centre(observation, self.inner.scorer.cameras)
+        offset = None if centre is None else float(np.linalg.norm(y[0:2] - centre[0:2]))
+        if self.lost.update(F, offset):
+            reason = "offset" if self.lost.far >= self.lost.offset_patience else "F"
+            res = self._search(observation, reason)
+            if res is not None and (F is None or res.F > F or reason == "offset"):
+                self._resume(res)
+                y = res.y.copy()
+            self.lost.reset()
+        return y

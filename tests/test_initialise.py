@@ -1,0 +1,103 @@
+"""Starting without the true first pose (`--init auto`), and starting again after losing the body."""
+import json
+
+import numpy as np
+import pytest
+
+from estimator.initialise import LostTrack, root_from_silhouettes, triangulate_rays
+from tools.cli import main
+
+FPS = "20"
+SEEDS = (0, 1, 2)  # walk-loop starts at headings 133, 11 and -117 degrees
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("initialise")
+    for seed in SEEDS:
+        assert main(["generate", "--scene", "walk-loop", "--frames", "12" if seed else "24", "--fps", FPS,
+                     "--resolution", "320x240", "--seed", str(seed), "--out", str(d / f"ds{seed}"), "--quiet"]) == 0
+    assert main(["train", "--scene", "walk-loop", "--fps", FPS, "--seed", "9", "--max-iter", "60",
+                 "--out", str(d / "model.npz"), "--quiet"]) == 0
+    return d
+
+
+def test_triangulated_rays_meet_at_their_point():
+    p = np.array([300.0, -200.0, 900.0])
+    C = np.array([[4000.0, 0, 1700], [0, 4500.0, 1800], [-3000.0, -3000.0, 1600]])
+    np.testing.assert_allclose(triangulate_rays(C, p - C), p, atol=1e-6)
+
+
+def test_root_from_silhouettes_is_near_the_pelvis(workdir):
+    from tools.dataset import open_dataset
+
+    ds = open_dataset(workdir / "ds0")
+    for t in (0, 6):
+        root = root_from_silhouettes(list(np.asarray(ds.silhouettes[t])), ds.cameras, 950.0)
+        assert np.linalg.norm(root[:2] - np.asarray(ds.poses[t])[:2]) < 80.0  # mm over the floor
+        assert root[2] == 950.0
+    assert root_from_silhouettes([np.zeros((240, 320), bool)] * 3, ds.cameras, 950.0) is None
+
+
+def test_lost_track_needs_several_frames():
+    lost = LostTrack(f_drop=8.0, patience=3, max_offset_mm=350.0, offset_patience=2)
+    assert not any(lost.update(-10.0, 50.0) for _ in range(5))
+    assert [lost.update(-30.0, 50.0) for _ in range(3)] == [False, False, True]  # F low for 3 frames
+    lost.reset()
+    assert [lost.update(-10.0, 900.0) for _ in range(2)] == [False, True]  # far from the silhouettes
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_init_auto_lands_on_the_body_by_frame_10(workdir, seed):
+    out = workdir / f"auto{seed}"
+    assert main(["estimate", str(workdir / f"ds{seed}"), "--model", str(workdir / "model.npz"), "--init", "auto",
+                 "--frames", "0:12", "--backend", "cpu", "--out", str(out), "--quiet"]) == 0
+    doc = json.loads((out / "run.json").read_text())
+    assert doc["settings"]["init"] == "auto"
+    err = np.array(doc["errors_mm"])
+    assert err[0] > 0.0  # frame 0 is estimated, not copied from the truth
+    assert err[10] < 100.0 and err[10:].max() < 100.0, err.round()
+    start = doc["starts"][0]
+    assert start["frame"] == 0 and start["reason"] == "start" and start["evaluations"] == doc["evaluations"][0]
+    assert doc["evaluations_per_frame_with_starts"] == pytest.approx(sum(doc["evaluations"]) / 11)
+
+
+def test_a_track_dropped_1_m_away_is_found_again_within_10_frames(workdir):
+    from estimator.gidrm import GIDRM
+    from estimator.initialise import SelfStartingTracker
+    from render.scorer import Scorer
+    from scenes.body import get_body
+    from scenes.skeleton import markers
+    from tools.dataset import open_dataset
+    from tools.experiments import make_tracker
+
+    ds = open_dataset(workdir / "ds0")
+    truth, sil = np.asarray(ds.poses), np.asarray(ds.silhouettes)
+    body = get_body("S1", coarse=True)
+    errors = {}
+    with Scorer(body, ds.cameras, resolution=(160, 120), backend="cpu") as scorer:
+        for restart in (True, False):
+            trk = SelfStartingTracker(make_tracker("gidrmbo", scorer, GIDRM.load(workdir / "model.npz"),
+                                                   fps=ds.fps), restart=restart)
+            trk.init(truth[0])
+            est = [truth[0]]
+            for t in range(1, len(truth)):
+                if t == 8:  # the track is reset to a wrong pose 1 m away, turned by 1 rad
+                    wrong = est[-1].copy()
+                    wrong[0] += 1000.0
+                    wrong[3] += 1.0
+                    trk.inner.resume(wrong)
+                est.append(trk.step(list(sil[t])))
+            errors[restart] = np.linalg.norm(markers(np.array(est), body.skeleton) - ds.markers3d[:], axis=-1).mean(-1)
+            if restart:
+                assert any(s["frame"] >= 8 and s["reason"] != "start" for s in trk.starts_), trk.starts_
+    assert errors[True][18:].max() < 100.0, errors[True].round()
+    assert errors[False][18:].min() > 300.0  # without the re-start it stays lost
+
+
+def test_init_auto_needs_gidrmbo(workdir, capsys):
+    assert main(["estimate", str(workdir / "ds1"), "--tracker", "pf", "--init", "auto",
+                 "--out", str(workdir / "x")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--init auto" in err and "\n" not in err
+    assert not (workdir / "x").exists()
