@@ -94,3 +94,14 @@ def _register_trials() -> None:
 
 
 _register_trials()
+
+
+def _register_activities() -> None:
+    """The activity scenes of scenes.activities (stand, turn, mixed, mixed-real)."""
+    from scenes import activities
+
+    for name, (fn, description) in activities.SCENES.items():
+        register_scene(name, fn, description)
+
+
+_register_activities()
