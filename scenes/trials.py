@@ -32,8 +32,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from scenes import assets, importers, layout
+from scenes import assets, layout
+from scenes.bvh import load_bvh, read_bvh
+from scenes.deepmimic import DEEPMIMIC_MAP, attribution, read_deepmimic
 from scenes.motion import Motion
+from scenes.retarget import dof_sources, retarget
+from scenes.source_take import loop_take
 
 
 @dataclass(frozen=True)
@@ -105,20 +109,20 @@ def get_trial(name: str) -> Trial:
 def _take(t: Trial):
     """The trial's source take, looped when it is one cycle."""
     if _is_bvh(t.clip):
-        return importers.read_bvh(clip_path(t.clip))[0]
-    take = importers.read_deepmimic(clip_path(t.clip))
-    return importers.loop_take(take, t.loop_cycles) if t.loop_cycles else take
+        return read_bvh(clip_path(t.clip))[0]
+    take = read_deepmimic(clip_path(t.clip))
+    return loop_take(take, t.loop_cycles) if t.loop_cycles else take
 
 
 def _retargeted(t: Trial, fps: float, subject: str) -> tuple[np.ndarray, dict]:
     """The whole source take at ``fps`` retargeted to ``subject``: poses (T, 40) and the facts of the
     import (format, scale, floor, what each DOF comes from, attribution)."""
     if _is_bvh(t.clip):
-        m = importers.load_bvh(clip_path(t.clip), fps, subject)
+        m = load_bvh(clip_path(t.clip), fps, subject)
         return m.poses, {"format": "bvh", **m.meta}
-    Y, facts = importers.retarget(_take(t).resample(fps), importers.DEEPMIMIC_MAP, subject)
-    return Y, {"format": "deepmimic", **facts, "dof_sources": importers.DOF_SOURCES["deepmimic"],
-               "attribution": assets.attributions()["deepmimic-shared"]["attribution"] + f" (clip {t.clip})"}
+    Y, facts = retarget(_take(t).resample(fps), DEEPMIMIC_MAP, subject)
+    return Y, {"format": "deepmimic", **facts, "dof_sources": dof_sources(DEEPMIMIC_MAP),
+               "attribution": attribution(t.clip)}
 
 
 def make_trial(name: str, frames: int | None = None, fps: float = 60.0, subject: str = "S1",

@@ -5,7 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from scenes import importers as I
+from scenes.bvh import BVH_JOINT_MAPS, load_bvh, read_bvh
+from scenes.importers import load_motion
+from scenes.plausibility import gait_stats
+from scenes.retarget import retarget
 from scenes import layout
 from scenes.assets import shared_data_dir
 
@@ -102,7 +105,7 @@ def write_bvh(path, spec, source_name, vals):
 
 
 def _load(path):
-    return I.load_motion(path, subject="S1")
+    return load_motion(path, subject="S1")
 
 
 def _wrists(m):
@@ -147,7 +150,7 @@ def test_hand_with_only_a_thumb_aims_along_the_forearm(tmp_path):
     a = write_bvh(tmp_path / "lfingers.bvh", *variant(), vals)
     spec, src = variant(drop={"LeftFingerBase", "RightFingerBase"})
     b = write_bvh(tmp_path / "thumb_only.bvh", spec, src, vals)
-    take, jmap = I.read_bvh(b)
+    take, jmap = read_bvh(b)
     assert jmap["l_wrist"].aim == ("LeftHand", "LeftHand+extended")
     assert "LeftForeArm->LeftHand" in take.meta["aim_fallbacks"]["l_wrist"]
     mb = _load(b)
@@ -157,10 +160,10 @@ def test_hand_with_only_a_thumb_aims_along_the_forearm(tmp_path):
 def test_candidate_map_works_in_retarget_directly(tmp_path):
     spec, src = variant({"LFingers": "LeftHandIndex1", "RFingers": "RightHandIndex1"})
     b = write_bvh(tmp_path / "index1.bvh", spec, src, cmu_motion(still_fingers=False))
-    take, jmap = I.read_bvh(b)
+    take, jmap = read_bvh(b)
     assert all(isinstance(n, str) for d in jmap.values() for n in (d.source, *(d.aim or ())))
-    Y1, _ = I.retarget(take, jmap)
-    Y2, _ = I.retarget(take, I.BVH_JOINT_MAPS["cmu"])  # candidate tuples resolved against the take
+    Y1, _ = retarget(take, jmap)
+    Y2, _ = retarget(take, BVH_JOINT_MAPS["cmu"])  # candidate tuples resolved against the take
     assert np.array_equal(Y1, Y2)
 
 
@@ -173,13 +176,13 @@ def test_missing_joint_is_a_one_line_error_naming_file_and_joint(tmp_path):
     assert "\n" not in msg and "odd_arm.bvh" in msg and "no joint map fits" in msg
     assert "cmu lacks LeftForeArm" in msg
     with pytest.raises(ValueError, match=r"odd_arm\.bvh: joint map 'cmu' names joints the file lacks: LeftForeArm$"):
-        I.load_bvh(b, joint_map="cmu")
+        load_bvh(b, joint_map="cmu")
 
 
 @needs_cgspeed
 @pytest.mark.parametrize("take", CGSPEED_TAKES)
 def test_shared_cgspeed_takes_import(take):
-    t, jmap = I.read_bvh(CGSPEED / take)
+    t, jmap = read_bvh(CGSPEED / take)
     assert t.meta["joint_map"] == "cmu" and t.meta["units"] == "cmu" and "aim_fallbacks" not in t.meta
     assert jmap["l_wrist"].aim == ("LeftHand", "LeftHandIndex1")
     assert jmap["r_wrist"].aim == ("RightHand", "RightHandIndex1")
@@ -193,5 +196,5 @@ def test_shared_take_with_lfingers_names_gives_the_same_poses(tmp_path):
     ma, mb = _load(CGSPEED / "02_03.bvh"), _load(p)
     assert "LeftHand->LFingers" in mb.meta["dof_sources"]["l_wrist.flexion"]
     assert np.max(np.abs(ma.poses - mb.poses)) < 1e-9
-    st = I.gait_stats(ma)
+    st = gait_stats(ma)
     assert 2.0 < st["speed_mps"] < 3.2  # README: a jog at about 2.6 m/s

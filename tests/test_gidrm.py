@@ -192,7 +192,7 @@ def real_walk():
     path = shared_data() / WALK
     if not path.exists():
         pytest.skip(f"real walking take not found at {path} (set GIDRMBO_SHARED_DATA)")
-    from scenes.importers import load_deepmimic
+    from scenes.deepmimic import load_deepmimic
 
     motion = load_deepmimic(path)
     Y = motion.poses
@@ -211,7 +211,7 @@ def test_real_walk_relative_root_reconstructs_a_held_out_sequence(real_walk):
     from its first frame stays near the true path, and its pose part matches the absolute model's."""
     model_abs, Ytr, _, skel = real_walk
     path = shared_data() / WALK
-    from scenes.importers import load_deepmimic
+    from scenes.deepmimic import load_deepmimic
 
     Y = load_deepmimic(path).poses
     start, stop = cycle_window(Y, cycles=1, search=(1500, 1650), stride=4)

@@ -8,7 +8,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from scenes import importers as I
+from scenes.bvh import load_bvh, parse_bvh
+from scenes.deepmimic import load_deepmimic, read_deepmimic
+from scenes.importers import load_motion
+from scenes.plausibility import format_stats, gait_stats
+from scenes.retarget import Drive
+from scenes.source_take import SourceTake
 from scenes import layout
 from scenes.assets import shared_data_dir
 from scenes.motion import Motion
@@ -88,7 +93,7 @@ def chain_errors(Y, skel, src, R_torso_src, limbs):
 @pytest.mark.parametrize("clip", ["humanoid3d_walk.txt", "humanoid3d_jog.txt", "humanoid3d_dance_a.txt"])
 def test_deepmimic_round_trip_within_1mm(clip):
     path = DM_DIR / clip
-    m = I.load_deepmimic(path, subject="S1")
+    m = load_deepmimic(path, subject="S1")
     skel = Skeleton.from_subject("S1")
     src, Rchest = dm_source_fk(path)
     src = {k: v * 1000.0 for k, v in src.items()}
@@ -129,7 +134,7 @@ def test_deepmimic_round_trip_within_1mm(clip):
 # ---- CMU BVH round trip -------------------------------------------------------------------------
 def bvh_source_fk(path):
     """Joint positions (file units, file axes) by an independent Euler composition (scipy)."""
-    bvh = I.parse_bvh(Path(path).read_text())
+    bvh = parse_bvh(Path(path).read_text())
     T = len(bvh.frames)
     G = [None] * len(bvh.names)
     P = np.zeros((T, len(bvh.names), 3))
@@ -160,7 +165,7 @@ def bvh_source_fk(path):
 @pytest.mark.parametrize("take", ["01_01.bvh"])
 def test_cmu_bvh_round_trip_within_1mm(take):
     path = BVH_DIR / take
-    m = I.load_bvh(path, subject="S2")
+    m = load_bvh(path, subject="S2")
     assert m.meta["joint_map"] == "cmu" and m.meta["units"] == "cmu"
     C = np.array(m.meta["axes_to_project"])
     assert np.allclose(C, [[0, 0, 1], [1, 0, 0], [0, 1, 0]])  # CMU: +z forward, +x left, +y up
@@ -215,15 +220,15 @@ def test_bvh_any_channel_order_and_custom_map(tmp_path):
     p = tmp_path / "odd.bvh"
     p.write_text(text)
     with pytest.raises(ValueError, match="no joint map fits"):
-        I.load_motion(p)
-    D = I.Drive
+        load_motion(p)
+    D = Drive
     jm = {"pelvis": D("Root"), "torso": D("Chest", ("Chest", "Head")), "neck": D("Head", ("Head", "Head_end"))}
     for s, S in (("l", "L"), ("r", "R")):
         jm.update({f"{s}_shoulder": D(f"{S}_Arm", (f"{S}_Arm", f"{S}_Fore")),
                    f"{s}_elbow": D(f"{S}_Fore", (f"{S}_Fore", f"{S}_Hand")),
                    f"{s}_hip": D(f"{S}_Thigh", (f"{S}_Thigh", f"{S}_Shin")),
                    f"{s}_knee": D(f"{S}_Shin", (f"{S}_Shin", f"{S}_Foot")), f"{s}_ankle": D(f"{S}_Foot")})
-    m = I.load_motion(p, joint_map=jm)
+    m = load_motion(p, joint_map=jm)
     assert m.meta["units"] == "cm" and len(m) == T and m.fps == pytest.approx(50.0)
     src = bvh_source_fk(p)
     C = np.array(m.meta["axes_to_project"])
@@ -243,8 +248,8 @@ def test_bvh_any_channel_order_and_custom_map(tmp_path):
 @needs_dm
 def test_resampling_slerps_at_source_level_and_keeps_yaw_continuous():
     path = DM_DIR / "humanoid3d_long_walk1.txt"
-    take = I.read_deepmimic(path)
-    short = I.SourceTake(take.name, take.joints, take.parents, take.offsets, take.local[:1200],
+    take = read_deepmimic(path)
+    short = SourceTake(take.name, take.joints, take.parents, take.offsets, take.local[:1200],
                          take.root_pos[:1200], take.times[:1200], take.meta)
     at60 = short.resample(60.0)
     assert at60.local.shape[0] == 600 and np.allclose(np.diff(at60.times), 1 / 60.0)
@@ -252,7 +257,7 @@ def test_resampling_slerps_at_source_level_and_keeps_yaw_continuous():
     assert np.allclose(np.abs(np.sum(at60.local[::5] * short.local[::10][:len(at60.local[::5])], -1)), 1, atol=1e-6)
     # slerp output stays unit length and between its neighbours
     assert np.allclose(np.linalg.norm(at60.local, axis=-1), 1.0)
-    m = I.load_deepmimic(path, fps=60.0)
+    m = load_deepmimic(path, fps=60.0)
     yaw = np.unwrap(m.poses[:, layout.YAW])
     assert np.all(np.abs(m.poses[:, layout.YAW]) <= np.pi + 1e-9)
     assert np.max(np.abs(np.diff(yaw))) < 0.1  # no spin-backs: the clip turns in circles
@@ -264,14 +269,14 @@ def test_resampling_slerps_at_source_level_and_keeps_yaw_continuous():
 
 @needs_dm
 def test_load_motion_dispatch_and_npz_round_trip(tmp_path):
-    a = I.load_motion(DM_DIR / "humanoid3d_walk.txt", subject="S3")
+    a = load_motion(DM_DIR / "humanoid3d_walk.txt", subject="S3")
     assert isinstance(a, Motion) and a.subject == "S3" and a.meta["format"] == "deepmimic"
     renamed = tmp_path / "clip.json"
     renamed.write_bytes((DM_DIR / "humanoid3d_walk.txt").read_bytes())
-    b = I.load_motion(renamed, subject="S3")
+    b = load_motion(renamed, subject="S3")
     assert np.array_equal(a.poses, b.poses)
     a.save(tmp_path / "m.npz")
-    c = I.load_motion(tmp_path / "m.npz")
+    c = load_motion(tmp_path / "m.npz")
     assert np.array_equal(a.poses, c.poses)
 
 
@@ -279,23 +284,23 @@ def test_bad_inputs_give_one_line_errors(tmp_path):
     bad = tmp_path / "x.txt"
     bad.write_text('{"Loop": "none", "Frames": [[0.1, 1, 2]]}')
     with pytest.raises(ValueError, match=r"x\.txt: field 'Frames' must be \(T, 44\)"):
-        I.load_motion(bad)
+        load_motion(bad)
     bad.write_text("hello")
     with pytest.raises(ValueError, match="unknown motion format"):
-        I.load_motion(bad)
+        load_motion(bad)
     b = tmp_path / "y.bvh"
     b.write_text("HIERARCHY\nROOT Hips\n{\nOFFSET 0 0 0\nCHANNELS 3 Xposition Yposition Wrotation\n}\n")
     with pytest.raises(ValueError, match="unknown channel 'Wrotation'"):
-        I.load_motion(b)
+        load_motion(b)
     b.write_text("HIERARCHY\nROOT Hips\n{\nOFFSET 0 0 0\nCHANNELS 1 Xposition\n}\nMOTION\nFrames: 3\n"
                  "Frame Time: 0.1\n1 2\n")
     with pytest.raises(ValueError, match=r"Frames \(3\) x channels \(1\)"):
-        I.load_motion(b)
+        load_motion(b)
     with pytest.raises(FileNotFoundError):
-        I.load_motion(tmp_path / "missing.bvh")
+        load_motion(tmp_path / "missing.bvh")
     for e in (ValueError,):
         try:
-            I.load_motion(bad)
+            load_motion(bad)
         except e as exc:
             assert "\n" not in str(exc)
 
@@ -305,8 +310,8 @@ def test_bad_inputs_give_one_line_errors(tmp_path):
 @pytest.mark.parametrize("clip,lo,hi", [("humanoid3d_long_walk1.txt", 0.8, 1.2), ("humanoid3d_long_walk2.txt", 0.75, 1.2),
                                         ("humanoid3d_walk.txt", 0.8, 1.2), ("humanoid3d_jog.txt", 2.5, 3.5)])
 def test_real_clips_are_plausible(clip, lo, hi):
-    m = I.load_motion(DM_DIR / clip, subject="S1")
-    st = I.gait_stats(m)
+    m = load_motion(DM_DIR / clip, subject="S1")
+    st = gait_stats(m)
     assert lo <= st["speed_mps"] <= hi, st["speed_mps"]
     h0, h1 = st["root_height_mm"]
     stand = Skeleton.from_subject("S1").subject.standing_pelvis_height
@@ -318,13 +323,13 @@ def test_real_clips_are_plausible(clip, lo, hi):
     assert st["stance_slide_mps"] < 0.15 * st["speed_mps"], st
     assert min(st["stance_fraction"]) > 0.05
     assert 0.6 < st["gait_period_s"] < 1.5
-    assert "root height" in I.format_stats(st)
+    assert "root height" in format_stats(st)
 
 
 @needs_cmu
 def test_cmu_take_is_plausible():
-    m = I.load_motion(BVH_DIR / "01_01.bvh", fps=30.0)
-    st = I.gait_stats(m)
+    m = load_motion(BVH_DIR / "01_01.bvh", fps=30.0)
+    st = gait_stats(m)
     k0, k1 = st["knee_flexion_deg"]
     assert -1.0 <= k0 and k1 <= 120.0
     assert 700 < st["root_height_mm"][0] and st["root_height_mm"][1] < 1400

@@ -4,7 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from scenes import importers, layout, trials
+from scenes import layout, trials
+from scenes.bvh import load_bvh
+from scenes.plausibility import gait_stats
 from scenes.assets import shared_data_dir
 
 SHARED = shared_data_dir()
@@ -60,7 +62,7 @@ def test_walk_trials_share_no_frames_with_training():
 def test_trials_are_plausible_and_in_the_capture_area(name, lo, hi):
     m = trials.make_trial(name, fps=60.0, subject="S2")
     assert m.subject == "S2" and m.fps == 60.0 and m.meta["trial"] == name and "DeepMimic" in m.meta["attribution"]
-    st = importers.gait_stats(m)
+    st = gait_stats(m)
     assert lo <= st["speed_mps"] <= hi
     assert -1.0 <= st["knee_flexion_deg"][0] and st["knee_flexion_deg"][1] <= 110.0
     assert st["stance_slide_mps"] < 0.15 * st["speed_mps"]
@@ -79,11 +81,11 @@ def test_cmu_jog_training_window_leaves_out_the_tpose_line_and_jogs():
     """The BVH training window starts after the cgspeed T-pose reference line: no jump between its
     first two frames, a jogging speed, and the knees bend as in a jog."""
     m = trials.make_trial("jog-train-cmu", fps=30.0)
-    full = importers.load_bvh(trials.clip_path("02_03.bvh"), 30.0, "S1")
+    full = load_bvh(trials.clip_path("02_03.bvh"), 30.0, "S1")
     P, F = m.poses[:, layout.POSE], full.poses[:, layout.POSE]
     steps = np.abs(np.diff(P, axis=0)).max(axis=1)  # radians per frame, largest joint
     assert steps[0] <= steps.max()  # the first step is one of the jog's own steps, not a jump
     assert np.abs(F[1] - F[0]).max() > 4 * steps.max()  # the reference line would be a jump
-    stats = importers.gait_stats(m)
+    stats = gait_stats(m)
     assert 2.0 < stats["speed_mps"] < 3.2
     assert m.meta["format"] == "bvh" and "mocap.cs.cmu.edu" in m.meta["attribution"]

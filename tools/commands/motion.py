@@ -5,10 +5,11 @@ import json
 
 
 def _info(args) -> int:
-    from scenes import importers
+    from scenes.importers import load_motion
+    from scenes.plausibility import format_stats, gait_stats
 
-    m = importers.load_motion(args.file, fps=args.fps, subject=args.subject)
-    st = importers.gait_stats(m)
+    m = load_motion(args.file, fps=args.fps, subject=args.subject)
+    st = gait_stats(m)
     if args.json:
         meta = {k: v for k, v in m.meta.items() if k != "dof_sources" or args.sources}
         print(json.dumps({"file": str(args.file), "subject": m.subject, "source": m.source, "stats": st,
@@ -20,7 +21,7 @@ def _info(args) -> int:
     if "scale" in m.meta:
         print(f"retarget: leg-length scale {m.meta['scale']:.4f}, floor shift {m.meta['floor_shift_mm']:.1f} mm"
               + (f", joint map {m.meta['joint_map']}, units {m.meta['units']}" if "joint_map" in m.meta else ""))
-    print(importers.format_stats(st))
+    print(format_stats(st))
     if args.sources and "dof_sources" in m.meta:
         for k, v in m.meta["dof_sources"].items():
             print(f"  {k:<24}{v}")
