@@ -1,44 +1,39 @@
 """The projection scorer: pose hypotheses (n, 40) scored against observed silhouettes, eq. 1.
 
 ``Scorer(body, cameras, resolution=(160, 120), backend="auto")`` poses the body for every
-hypothesis (linear-blend skinning, :func:`render.kinematics.skinning_matrices`), projects it
+hypothesis (forward kinematics and linear-blend skinning), projects it
 into every camera at the scoring resolution (cameras at another resolution are rescaled with
 ``Camera.scaled``), and counts per view R (observed only), B (model only) and H (both) pixels,
 sampling at pixel centres. Backends behind this one interface:
 
-- ``"gl"``: batched instanced draw, skinning in the vertex shader, counts reduced on the GL side
-  (fast on a GPU);
+- ``"gl"``: forward kinematics in a compute pass, batched instanced draw with skinning in the
+  vertex shader, counts reduced on the GL side: only poses go up, only counts come back (a GPU);
 - ``"cpu"``: numba rasteriser counting in the same loop (fast on a CPU-only machine);
 - ``"reference"``: pyrender, one render per hypothesis per view (the yardstick; slow);
-- ``"auto"``: ``cpu`` when the GL context is a software renderer (llvmpipe), else ``gl``.
+- ``"auto"``: the fastest of ``cpu`` and ``gl`` on this machine, by a short measurement the first
+  time, cached per machine (:mod:`render.backends.auto`).
+
+Every backend implements :class:`render.backends.ScorerBackend` and is listed in
+:data:`render.backends.REGISTRY`; the Scorer never branches on a backend's name.
 """
 from __future__ import annotations
 
 import numpy as np
 
+from render import backends as _backends
 from render import objective as _objective
 from scenes import layout
-from render.kinematics import skinning_matrices
-
-BACKENDS = ("auto", "gl", "cpu", "reference")
 
 
 def resolve_backend(backend: str = "auto") -> str:
-    """The concrete backend name ``auto`` stands for on this machine (opens a GL context briefly)."""
-    if backend not in BACKENDS:
-        raise ValueError(f"backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
+    """The concrete backend ``backend`` stands for here: itself, or for ``auto`` the fastest one
+    measured on this machine (cached; the first call measures for a few seconds)."""
+    _backends.check_name(backend)
     if backend != "auto":
         return backend
-    from render.context import create_context, is_software_renderer
+    from render.backends.auto import choose
 
-    try:
-        ctx = create_context()
-    except RuntimeError:
-        return "cpu"
-    try:
-        return "cpu" if is_software_renderer(ctx) or ctx.version_code < 450 else "gl"
-    finally:
-        ctx.release()
+    return choose()["backend"]
 
 
 def _resample_mask(mask: np.ndarray, width: int, height: int, where: str) -> np.ndarray:
@@ -81,14 +76,14 @@ class Scorer:
         self.resolution = (w, h)
         self.S, self.alpha = float(S), float(alpha)
         self.backend_name = resolve_backend(backend)
-        if self.backend_name == "gl":
-            from render.backends.gl import GlBackend as cls
-        elif self.backend_name == "cpu":
-            from render.backends.cpu import CpuBackend as cls
-        else:
-            from render.backends.reference import ReferenceBackend as cls
-        self._backend = cls(body, self.cameras, near=near, far=far, **options)
+        cls = _backends.backend_class(self.backend_name)
+        self._backend: _backends.ScorerBackend = cls(body, self.cameras, near=near, far=far, **options)
         self.valid = np.zeros(len(self.cameras), bool)
+
+    @property
+    def backend(self) -> "_backends.ScorerBackend":
+        """The backend object (e.g. ``GlBackend.profile`` for benchmarks)."""
+        return self._backend
 
     @property
     def n_views(self) -> int:
@@ -117,7 +112,7 @@ class Scorer:
         Y = layout.validate_poses(Y, "hypotheses")
         if len(Y) == 0:
             return np.zeros((0, self.n_views, 3), np.int64)
-        return self._backend.counts(skinning_matrices(Y, self.body.skeleton))
+        return self._backend.counts(Y)
 
     def score(self, Y) -> np.ndarray:
         """F (eq. 1) per hypothesis, (n,) in [-S, 0], 0 best. Needs at least one observed view."""
@@ -131,11 +126,7 @@ class Scorer:
         w, h = self.resolution
         if len(Y) == 0:
             return np.zeros((0, self.n_views, h, w), bool)
-        S = skinning_matrices(Y, self.body.skeleton)
-        be = self._backend
-        if self.backend_name == "gl":
-            return np.concatenate([be.render_layers(S[i:i + be.max_chunk]) for i in range(0, len(S), be.max_chunk)])
-        return be.render(S)
+        return self._backend.silhouettes(Y)
 
     def release(self) -> None:
         """Free the backend's GL objects / worker process; the scorer is unusable afterwards."""

@@ -107,7 +107,8 @@ def test_cpu_contour_path_equals_triangle_path(body, cams, observed, hyps):
         be.set_observed(observed)
     S = skinning_matrices(hyps, body.skeleton)
     np.testing.assert_array_equal(con.render(S), tri.render(S))
-    np.testing.assert_array_equal(con.counts(S), tri.counts(S))
+    np.testing.assert_array_equal(con.counts_skinned(S), tri.counts_skinned(S))
+    np.testing.assert_array_equal(con.counts(hyps), con.counts_skinned(S))  # poses in: the same FK
     # an open mesh (a face removed) cannot use contours: it falls back to triangles
     open_mesh = SimpleNamespace(**{**{k: getattr(body, k) for k in ("vertices", "bone_index", "bone_weight",
                                                                     "skeleton")}, "faces": body.faces[1:]})
@@ -144,7 +145,7 @@ def test_fill_rule_draws_shared_edges_once():
     assert per_tri == expected  # no pixel on a shared edge is drawn twice, none is missed
     gl = GlBackend(mesh, [cam])
     try:
-        img_gl, img_cpu = gl.render_layers(S)[0, 0], cpu.render(S)[0, 0]
+        img_gl, img_cpu = gl.render(S)[0, 0], cpu.render(S)[0, 0]
     finally:
         gl.release()
     assert img_cpu.sum() == expected
@@ -263,15 +264,8 @@ def test_cameras_and_masks_at_another_resolution(body, gl_scorer, cpu_scorer, ob
         np.testing.assert_array_equal(s.counts(hyps[:10]), expect)
 
 
-def test_auto_backend_and_bad_input(body, cams, cpu_scorer):
-    from render.context import create_context, is_software_renderer
-    from render.scorer import resolve_backend
-
-    ctx = create_context()
-    soft = is_software_renderer(ctx)
-    ctx.release()
-    assert resolve_backend("auto") == ("cpu" if soft else "gl")
-    with pytest.raises(ValueError, match="backend"):
+def test_bad_input(body, cams, cpu_scorer):
+    with pytest.raises(ValueError, match="backend: expected one of auto, cpu, gl, reference"):
         render.Scorer(body, cams, RES, backend="vulkan")
     with pytest.raises(ValueError, match="resolution"):
         render.Scorer(body, cams, (0, 120), backend="cpu")
@@ -286,10 +280,18 @@ def test_auto_backend_and_bad_input(body, cams, cpu_scorer):
 def test_bench_scorer_reports_rates_and_ratios():
     from tools.bench import bench_scorer, format_scorer
 
-    res = bench_scorer(backends=("cpu", "gl"), batch=32, min_time=0.05, sweep=False, progress=False)
-    assert set(res["hyp_per_s"]) == {"cpu", "gl"} and all(v > 0 for v in res["hyp_per_s"].values())
-    assert res["ratio_vs_reference"] == {"cpu": None, "gl": None}  # no reference measured
+    res = bench_scorer(backends=("cpu", "gl", "gl_hostfk"), batch=32, min_time=0.05, sweep=True,
+                       sweep_batches=(1, 4, 16), progress=False)
+    assert set(res["hyp_per_s"]) == {"cpu", "gl", "gl_hostfk"} and all(v > 0 for v in res["hyp_per_s"].values())
+    assert res["ratio_vs_reference"] == {"cpu": None, "gl": None, "gl_hostfk": None}  # no reference measured
     assert res["agreement"]["cpu"] <= 0.002 + 1 / 200
+    assert res["agreement"]["gl_hostfk"] <= 0.002 + 1 / 200
+    assert list(res["sweep_batch"]["gl"]) == ["1", "4", "16"]
+    for b in ("gl", "gl_hostfk"):  # gl's time per stage, shares summing to 1
+        st = res["stages"][b]
+        assert set(st["share"]) == {"fk", "upload", "draw", "reduce", "readback"} and st["hypotheses"] == 32
+        assert sum(st["share"].values()) == pytest.approx(1.0)
+    assert res["device"]["renderer"] and "device:" in format_scorer(res)
     assert res["triangles"] == get_body("S1", coarse=True).n_triangles
     assert "hyp/s" in format_scorer(res)
 

@@ -1,8 +1,8 @@
 """Side-by-side benchmarks. ``bench_scorer``: hypotheses per second of every scorer backend.
 
 One hypothesis = one 40-dim pose scored in every view (3 views of the humaneva3 rig). The
-hypotheses are a tracker's: Gaussian perturbations (root 100 mm, joints 0.2 rad) of a pose whose own
-rendering is the observation. All backends score the same hypotheses in one run; their counts are
+hypotheses are a tracker's (:func:`render.backends.auto.workload`): Gaussian perturbations (root
+100 mm, joints 0.2 rad) of a pose whose own rendering is the observation. All backends score the same hypotheses in one run; their counts are
 compared, and the rates are reported with their ratio to ``reference`` (pyrender, one render per
 hypothesis per view). Rates are wall-clock, the best of 5 repeats of at least ``min_time / 2`` s
 (reference: best of 3 passes), so other load on the machine disturbs them as little as possible.
@@ -15,25 +15,19 @@ import time
 
 import numpy as np
 
-MAIN_BACKENDS = ("cpu", "gl", "gl_single", "reference")
-SWEEP_BATCHES = (1, 16, 64, 256, 1024)
+from render import backends as _backends
+
+# what `bench scorer` can measure: every registered backend, and two variants of gl
+VARIANTS: dict[str, tuple[str, dict]] = {
+    **{name: (name, {}) for name in _backends.NAMES},
+    "gl_hostfk": ("gl", {"device_fk": False}),  # forward kinematics on the host, matrices uploaded
+    "gl_single": ("gl", {"max_batch": 1}),  # one hypothesis per draw
+}
+MAIN_BACKENDS = ("cpu", "gl", "gl_hostfk", "gl_single", "reference")
+SWEEP_BACKENDS = ("cpu", "gl", "gl_hostfk")
+SWEEP_BATCHES = (1, 16, 64, 256, 1024, 4096, 16384, 65536)
 SWEEP_RESOLUTIONS = ((64, 48), (128, 96), (160, 120), (240, 180), (320, 240))
-
-
-def tracker_hypotheses(body, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """(truth (40,), hypotheses (n, 40)) around a walking-like pose at the centre of the rig."""
-    from scenes import layout
-    from scenes.skeleton import standing_pose
-
-    y = standing_pose(body.skeleton, x=200.0, y=-150.0, yaw=0.6)
-    for name, v in (("l_hip.flexion", 0.35), ("r_hip.flexion", -0.2), ("l_knee.flexion", 0.5),
-                    ("l_shoulder.flexion", -0.3), ("r_shoulder.flexion", 0.3), ("r_elbow.flexion", 0.6)):
-        y[layout.index(name)] = v
-    rng = np.random.default_rng(seed)
-    Y = np.tile(y, (n, 1))
-    Y[:, 0:3] += rng.normal(0.0, 100.0, (n, 3))
-    Y[:, 3:] += rng.normal(0.0, 0.2, (n, 37))
-    return y, layout.clip_to_limits(Y)
+MAX_CALL_S = 3.0  # a sweep stops before a batch predicted to take longer than this per call
 
 
 def _rate(fn, n: int, min_time: float, repeats: int = 5) -> float:
@@ -54,53 +48,69 @@ def _rate(fn, n: int, min_time: float, repeats: int = 5) -> float:
     return float(np.max(rates))
 
 
-def _make(body, cams, res, backend, ctx=None):
+def _make(body, cams, res, variant, ctx=None):
     from render.scorer import Scorer
 
-    if backend == "gl_single":
-        return Scorer(body, cams, res, backend="gl", max_batch=1, ctx=ctx)
+    backend, options = VARIANTS[variant]
     if backend == "gl" and ctx is not None:
-        return Scorer(body, cams, res, backend="gl", ctx=ctx)
-    return Scorer(body, cams, res, backend=backend)
+        options = {**options, "ctx": ctx}
+    return Scorer(body, cams, res, backend=backend, **options)
+
+
+def device_info(ctx) -> dict:
+    """The GL device: renderer, vendor, version strings, and whether it rasterises in software."""
+    from render.context import is_software_renderer
+
+    return {"renderer": str(ctx.info.get("GL_RENDERER", "")), "vendor": str(ctx.info.get("GL_VENDOR", "")),
+            "version": str(ctx.info.get("GL_VERSION", "")), "software": bool(is_software_renderer(ctx))}
 
 
 def bench_scorer(backends=MAIN_BACKENDS, subject: str = "S1", coarse: bool = True, resolution=(160, 120),
                  batch: int = 1024, min_time: float = 0.5, sweep: bool = True, reference_n: int = 24,
-                 progress: bool = True, seed: int = 0) -> dict:
-    """Measure the scorer backends side by side; returns a JSON-ready dict.
+                 sweep_batches=SWEEP_BATCHES, max_call_s: float = MAX_CALL_S, progress: bool = True,
+                 seed: int = 0) -> dict:
+    """Measure the scorer backends (``VARIANTS``) side by side; returns a JSON-ready dict.
 
     Keys: ``hyp_per_s`` (per backend), ``ratio_vs_reference``, ``triangles``, ``vertices``, ``views``,
     ``resolution``, ``batch``, ``agreement`` (max |count difference| / silhouette area vs ``gl``),
-    ``sweep_batch`` and ``sweep_resolution`` (``cpu`` and ``gl``), ``renderer``, ``skipped``.
-    Backends that cannot run here (no pyrender, no GL 4.5) are listed in ``skipped`` with why.
+    ``sweep_batch`` (``SWEEP_BACKENDS`` by hypotheses per call; a backend's sweep stops before a
+    batch predicted to take over ``max_call_s`` per call, noted in ``sweep_cut``),
+    ``sweep_resolution``, ``stages`` (gl variants: seconds per stage of one chunk, the device
+    drained between stages, and their shares), ``device`` (GL renderer, vendor, version),
+    ``renderer``, ``skipped``. Backends that cannot run here (no pyrender, no GL 4.5) are listed in
+    ``skipped`` with why.
     """
     from tqdm import tqdm
 
-    from render.context import create_context, renderer_name
-    from scenes.body import get_body
-    from scenes.cameras import humaneva3
+    from render.backends.auto import workload
+    from render.context import create_context
 
-    body = get_body(subject, coarse=coarse)
-    cams = humaneva3()
-    truth, Y = tracker_hypotheses(body, batch, seed)
+    unknown = [b for b in backends if b not in VARIANTS]
+    if unknown:
+        raise ValueError(f"backends: unknown backend {unknown[0]!r}; expected some of {', '.join(VARIANTS)}")
     res = tuple(resolution)
+    n_max = max([batch, *(sweep_batches if sweep else ())])
+    body, cams, truth, Y = workload(n_max, seed, subject=subject, coarse=coarse)
     out: dict = {"subject": subject, "coarse": coarse, "triangles": int(body.n_triangles),
                  "vertices": int(len(body.vertices)), "views": len(cams), "resolution": list(res), "batch": batch,
-                 "hyp_per_s": {}, "ratio_vs_reference": {}, "agreement": {}, "sweep_batch": {},
-                 "sweep_resolution": {}, "skipped": {}, "cpu_count": os.cpu_count(),
+                 "hyp_per_s": {}, "ratio_vs_reference": {}, "agreement": {}, "sweep_batch": {}, "sweep_cut": {},
+                 "sweep_resolution": {}, "stages": {}, "skipped": {}, "cpu_count": os.cpu_count(),
                  "machine": platform.processor() or platform.machine()}
     try:
         ctx = create_context()
-        out["renderer"] = renderer_name(ctx)
+        out["device"] = device_info(ctx)
+        out["renderer"] = out["device"]["renderer"]
     except RuntimeError as exc:
         ctx = None
-        out["renderer"] = None
-        out["skipped"]["gl"] = out["skipped"]["gl_single"] = str(exc)
-    jobs = [("main", b, res, batch) for b in backends if b not in out["skipped"]]
+        out["device"] = out["renderer"] = None
+        for b, (backend, _) in VARIANTS.items():
+            if backend == "gl":
+                out["skipped"][b] = str(exc)
+    jobs = [("main", b, res, batch) for b in backends]
     if sweep:
-        for b in ("cpu", "gl"):
-            if b in backends and b not in out["skipped"]:
-                jobs += [("batch", b, res, m) for m in SWEEP_BATCHES]
+        for b in SWEEP_BACKENDS:
+            if b in backends:
+                jobs += [("batch", b, res, m) for m in sweep_batches]
                 jobs += [("resolution", b, r, batch) for r in SWEEP_RESOLUTIONS]
     observed: dict = {}
     counts: dict = {}
@@ -108,7 +118,16 @@ def bench_scorer(backends=MAIN_BACKENDS, subject: str = "S1", coarse: bool = Tru
     bar = tqdm(jobs, desc="bench scorer", unit="run", disable=not progress, leave=False)
     try:
         for kind, b, r, m in bar:
+            if b in out["skipped"]:
+                continue
             bar.set_postfix_str(f"{b} {r[0]}x{r[1]} n={m}")
+            if kind == "batch":
+                done = out["sweep_batch"].get(b, {})
+                if b in out["sweep_cut"]:
+                    continue
+                if done and m / list(done.values())[-1] > max_call_s:
+                    out["sweep_cut"][b] = m
+                    continue
             key = (b, r)
             if key not in scorers:
                 try:
@@ -130,12 +149,14 @@ def bench_scorer(backends=MAIN_BACKENDS, subject: str = "S1", coarse: bool = Tru
                 else:
                     rate = _rate(lambda: s.counts(Yn), n, min_time / 2)
                 out["hyp_per_s"][b] = rate
+                if hasattr(s.backend, "profile"):
+                    out["stages"][b] = _stages(s.backend, Yn)
             elif kind == "batch":
                 out["sweep_batch"].setdefault(b, {})[str(m)] = _rate(lambda: s.counts(Yn), n, min_time / 2)
             else:
                 out["sweep_resolution"].setdefault(b, {})[f"{r[0]}x{r[1]}"] = _rate(lambda: s.counts(Yn), n,
                                                                                     min_time / 2)
-            if kind != "main" and (b, r) != (b, res):
+            if kind != "main" and r != res:
                 scorers.pop(key).release()
     finally:
         for s in scorers.values():
@@ -154,12 +175,24 @@ def bench_scorer(backends=MAIN_BACKENDS, subject: str = "S1", coarse: bool = Tru
     return out
 
 
+def _stages(backend, Y, repeats: int = 3) -> dict:
+    """Seconds per stage of one chunk (best of ``repeats``; the device drained between stages) and shares."""
+    runs = [backend.profile(Y) for _ in range(repeats)]
+    best = {k: min(r[k] for r in runs) for k in runs[0] if k != "hypotheses"}
+    total = sum(best.values())
+    return {"hypotheses": runs[0]["hypotheses"], "seconds": best,
+            "share": {k: v / total for k, v in best.items()} if total > 0 else {}}
+
+
 def format_scorer(res: dict) -> str:
     """A plain-text table of a ``bench_scorer`` result."""
     w, h = res["resolution"]
+    dev = res.get("device") or {}
     lines = [f"scorer benchmark: {res['subject']}{' coarse' if res['coarse'] else ''} body, "
              f"{res['triangles']} triangles, {res['views']} views of {w}x{h}, batch {res['batch']}; "
-             f"GL: {res.get('renderer') or 'none'}; {res['cpu_count']} CPUs",
+             f"{res['cpu_count']} CPUs ({res['machine']})",
+             f"device: {dev.get('renderer') or 'no GL'}" + (f" ({dev['vendor']}, {dev['version']}"
+                                                             f"{', software' if dev['software'] else ''})" if dev else ""),
              f"{'backend':<12}{'hyp/s':>12}{'x reference':>14}{'max diff vs gl':>17}"]
     for b, rate in res["hyp_per_s"].items():
         ratio = res["ratio_vs_reference"].get(b)
@@ -168,11 +201,18 @@ def format_scorer(res: dict) -> str:
                      f"{(f'{100 * agree:.2f}%' if agree is not None else '-'):>17}")
     for title, key in (("batch size", "sweep_batch"), ("resolution", "sweep_resolution")):
         if res[key]:
-            cols = list(next(iter(res[key].values())).keys())
+            cols = list(dict.fromkeys(c for row in res[key].values() for c in row))
             lines.append(f"hyp/s by {title}:")
             lines.append(f"{'':<12}" + "".join(f"{c:>11}" for c in cols))
             for b, row in res[key].items():
-                lines.append(f"{b:<12}" + "".join(f"{row.get(c, float('nan')):>11,.0f}" for c in cols))
+                lines.append(f"{b:<12}" + "".join(f"{row[c]:>11,.0f}" if c in row else f"{'-':>11}" for c in cols))
+    for b, m in res.get("sweep_cut", {}).items():
+        lines.append(f"{b}: batch sweep stopped before {m:,} (predicted over {MAX_CALL_S:g} s per call)")
+    for b, st in res.get("stages", {}).items():
+        parts = ", ".join(f"{k} {100 * v:.1f}%" for k, v in st["share"].items())
+        total = sum(st["seconds"].values())
+        lines.append(f"{b} time per chunk of {st['hypotheses']:,} ({1e3 * total:.2f} ms, device drained "
+                     f"between stages): {parts}")
     for b, why in res["skipped"].items():
         lines.append(f"skipped {b}: {why}")
     return "\n".join(lines)

@@ -203,10 +203,9 @@ def validate(s: Settings) -> Settings:
         raise ValueError(f"--budget-seeds: expected one or more non-negative integers, got {s.budget_seeds}")
     if int(s.workers) < 1:
         raise ValueError(f"--workers: expected a positive number of worker processes, got {s.workers}")
-    from render.scorer import BACKENDS
+    from render.backends import check_name
 
-    if s.backend not in BACKENDS:
-        raise ValueError(f"--backend: expected one of {', '.join(BACKENDS)}, got {s.backend!r}")
+    check_name(s.backend, "--backend")
     return s
 
 

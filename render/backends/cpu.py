@@ -25,6 +25,8 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from render.backends import HostKinematics
+
 SHIFT = 8
 SUB = 1 << SHIFT  # sub-pixel steps per pixel (8 bits, as llvmpipe and most GPUs)
 _CLAMP = float(1 << 29)  # fixed-point clamp, 2**21 px
@@ -453,7 +455,7 @@ def closed_mesh_edges(faces: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.column_stack([d0, fid[0::2], fid[1::2]]), np.int64)
 
 
-class CpuBackend:
+class CpuBackend(HostKinematics):
     """R, B, H counts on the CPU. ``cameras`` already at the scoring resolution."""
 
     name = "cpu"
@@ -462,6 +464,7 @@ class CpuBackend:
                  method: str = "contour"):
         self.width, self.height = cameras[0].width, cameras[0].height
         self.near, self.far = float(near), float(far)
+        self.skeleton = body.skeleton
         self.rest = np.ascontiguousarray(body.vertices, np.float64)
         self.faces = np.ascontiguousarray(body.faces, np.int64)
         if method not in ("contour", "triangles"):
@@ -482,7 +485,7 @@ class CpuBackend:
         self.obs = m
         self.obs_area = m.sum(axis=1, dtype=np.int64)
 
-    def counts(self, S: np.ndarray) -> np.ndarray:
+    def counts_skinned(self, S: np.ndarray) -> np.ndarray:
         """Bone matrices (n, 17, 3, 4) -> counts (n, Nv, 3) int64 in the order R, B, H."""
         S = np.ascontiguousarray(S, np.float64)
         n = S.shape[0]

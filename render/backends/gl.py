@@ -1,16 +1,25 @@
 """Batched GL scorer backend (moderngl, OpenGL 4.5 core): many hypotheses x views in one instanced draw.
 
-Per chunk of hypotheses: the (chunk, 17, 3, 4) bone matrices go into a float texture (one row per
-hypothesis), the view matrices sit in a uniform block; one instanced draw of the rest mesh
-(instance = hypothesis x view) skins the vertices in the vertex shader (only as many influences as
-the body uses), projects them with the view's matrix and writes ``gl_Layer`` = instance, so each
-(hypothesis, view) lands in its own layer (back faces culled, no depth test, pixel-centre
-sampling). The draw needs no colour target: the fragment shader sets the pixel's bit in a layered
-r32ui bitmask image (``imageAtomicOr``, so overlapping triangles count once). A compute pass then,
-per (layer, row), popcounts the bits against the observed bitmask of the layer's view, adds B and H
-to the layer's counts and zeroes the bits it read (no clearing pass). Only the counts (8 bytes per
-layer) are read back. Chunks are bounded by GL_MAX_ARRAY_TEXTURE_LAYERS, GL_MAX_TEXTURE_SIZE, the
-compute work-group count and ``max_layer_bytes``.
+Per chunk of hypotheses, only the poses go up and only the counts come back:
+
+1. forward kinematics (``scorer_fk.comp``, one invocation per hypothesis, float32) turns the
+   (chunk, 40) poses into the 3x4 skinning matrices of every joint, written straight into the
+   float texture the draw reads (one row per hypothesis). With ``device_fk=False`` the host
+   computes them instead (:mod:`render.kinematics`) and uploads the matrices.
+2. one instanced draw of the rest mesh (instance = hypothesis x view) skins the vertices in the
+   vertex shader (only as many influences as the body uses), projects them with the view's matrix
+   (a uniform block) and writes ``gl_Layer`` = instance, so each (hypothesis, view) lands in its own
+   layer (back faces culled, no depth test, pixel-centre sampling). The draw needs no colour target:
+   the fragment shader sets the pixel's bit in a layered r32ui bitmask image (``imageAtomicOr``, so
+   overlapping triangles count once).
+3. a compute pass, per (layer, row), popcounts the bits against the observed bitmask of the layer's
+   view, adds B and H to the layer's counts and zeroes the bits it read (no clearing pass).
+4. the counts (8 bytes per layer) are read back.
+
+Chunks are bounded by GL_MAX_ARRAY_TEXTURE_LAYERS, GL_MAX_TEXTURE_SIZE, the compute work-group count
+and ``max_layer_bytes``. Poses, bone texture and counts buffer are double-buffered: chunk k+1 is
+uploaded and queued before chunk k's counts are read back, so the device works on one chunk while
+the host waits for (and, with host FK, prepares) the other.
 
 On llvmpipe the CPU time goes to vertex processing and triangle setup on the application thread
 (~75 %: 1,160 triangles per hypothesis and view, most under 2 px), the fragment pass (~20 %) and
@@ -18,15 +27,26 @@ the reduction (~3 %).
 """
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
 
+from render.backends import HostKinematics
+
 SHADERS = Path(__file__).resolve().parent.parent / "shaders"
+STAGES = ("fk", "upload", "draw", "reduce", "readback")  # the phases `profile` times
 
 
 def _shader(name: str) -> str:
     return (SHADERS / name).read_text()
+
+
+def _with_defines(source: str, **defines) -> str:
+    """GLSL source with ``#define NAME value`` lines inserted after the #version / #extension lines."""
+    lines = source.splitlines()
+    at = max(i for i, ln in enumerate(lines) if ln.startswith(("#version", "#extension"))) + 1
+    return "\n".join(lines[:at] + [f"#define {k} {v}" for k, v in defines.items()] + lines[at:]) + "\n"
 
 
 def _create_context():
@@ -35,18 +55,54 @@ def _create_context():
     return create_context()
 
 
-class GlBackend:
+def rig_buffer_bytes(skeleton) -> bytes:
+    """The FK pass's joint table (std430 ``Joint[J]``, 96 bytes each): DOF slots + parent, slot axes,
+    offset and rest position (mm), as float32 / int32."""
+    from scenes import skeleton as sk
+
+    J = len(skeleton.offsets)
+    rec = np.zeros(J, np.dtype([("dof", "<i4", 4), ("axis", "<f4", (3, 4)), ("offset", "<f4", 4),
+                                ("rest", "<f4", 4)]))
+    rec["dof"][:, :3] = sk.SLOT_DOF
+    rec["dof"][:, 3] = sk.PARENT
+    rec["axis"][..., :3] = sk.SLOT_AXIS
+    rec["offset"][:, :3] = skeleton.offsets
+    rec["rest"][:, :3] = skeleton.rest_positions
+    assert rec.itemsize == 96
+    return rec.tobytes()
+
+
+class _Slot:
+    """One of the two in-flight chunk buffers: poses (device FK), bone texture, counts."""
+
+    def __init__(self, ctx, n_joints: int, chunk: int, layers: int, dim: int):
+        import moderngl
+
+        self.poses = ctx.buffer(reserve=chunk * dim * 4)
+        self.bones = ctx.texture((3 * n_joints, chunk), 4, dtype="f4")
+        self.bones.filter = (moderngl.NEAREST, moderngl.NEAREST)
+        self.counts = ctx.buffer(reserve=layers * 8)
+
+    def release(self):
+        for obj in (self.poses, self.bones, self.counts):
+            obj.release()
+
+
+class GlBackend(HostKinematics):
     """R, B, H counts with OpenGL. ``cameras`` already at the scoring resolution.
 
-    ``max_batch`` caps the hypotheses per draw (1 gives the one-at-a-time variant).
+    ``max_batch`` caps the hypotheses per draw (1 gives the one-at-a-time variant); ``device_fk``
+    (default True) runs the forward kinematics on the device, False computes it on the host.
     """
 
     name = "gl"
 
     def __init__(self, body, cameras, near: float = 100.0, far: float = 20000.0, ctx=None,
-                 max_batch: int | None = None, max_layer_bytes: int = 64 << 20):
+                 max_batch: int | None = None, max_layer_bytes: int = 64 << 20, device_fk: bool = True):
         self.nv = len(cameras)
         self.width, self.height = cameras[0].width, cameras[0].height
+        self.skeleton = body.skeleton
+        self.device_fk = bool(device_fk)
         self._own_ctx = ctx is None
         self.ctx = _create_context() if ctx is None else ctx
         ctx = self.ctx
@@ -64,7 +120,7 @@ class GlBackend:
             raise
 
     def _setup(self, body, cameras, near, far, max_batch, max_layer_bytes):
-        import moderngl
+        from scenes import layout
 
         ctx = self.ctx
         self.n_joints = len(body.skeleton.offsets)
@@ -90,20 +146,19 @@ class GlBackend:
         if 3 * self.n_joints > max_size:
             raise ValueError(f"body: the gl scorer takes at most {max_size // 3} joints here, got {self.n_joints}")
 
-        vs = _shader("scorer_skin.vert").replace("#extension GL_ARB_shader_viewport_layer_array : require",
-                                                  "#extension GL_ARB_shader_viewport_layer_array : require\n"
-                                                  f"#define INFLUENCES {self.influences}\n"
-                                                  f"#define N_VIEWS {self.nv}", 1)
+        vs = _with_defines(_shader("scorer_skin.vert"), INFLUENCES=self.influences, N_VIEWS=self.nv)
         self.prog = ctx.program(vertex_shader=vs, fragment_shader=_shader("scorer_count.frag"))
         self.mask_prog = ctx.program(vertex_shader=vs, fragment_shader=_shader("scorer_mask.frag"))
         vp = np.stack([(c.opengl_projection(near, far) @ c.view_matrix()).T for c in cameras])  # columns
         self.viewproj = ctx.buffer(np.ascontiguousarray(vp, np.float32).tobytes())  # std140 mat4[n_views]
-        self.bones = ctx.texture((3 * self.n_joints, self.max_chunk), 4, dtype="f4")
-        self.bones.filter = (moderngl.NEAREST, moderngl.NEAREST)
         for prog in (self.prog, self.mask_prog):
             prog["n_views"].value = self.nv
             prog["bones"].value = 2
             prog["Views"].binding = 0
+        self.fk = ctx.compute_shader(_with_defines(_shader("scorer_fk.comp"), N_JOINTS=self.n_joints,
+                                                   STATE_DIM=layout.STATE_DIM))
+        self.rig = ctx.buffer(rig_buffer_bytes(body.skeleton))
+        self.state_dim = layout.STATE_DIM
 
         self.vbo_pos = ctx.buffer(np.ascontiguousarray(body.vertices, np.float32).tobytes())
         self.vbo_bone = ctx.buffer(np.ascontiguousarray(bone, np.int32).tobytes())
@@ -122,7 +177,7 @@ class GlBackend:
         self.visited = ctx.texture_array((self.words, self.height, cap), 1,
                                          bytes(self.words * self.height * cap * 4), dtype="u4")
         self.visited_fbo = ctx.empty_framebuffer((self.width, self.height), layers=cap)
-        self.counts_buf = ctx.buffer(reserve=cap * 8)
+        self._slots = [_Slot(ctx, self.n_joints, self.max_chunk, cap, self.state_dim) for _ in range(2)]
         self.obs_bits = ctx.texture_array((self.words, self.height, self.nv), 1, dtype="u4")
         self._targets: dict[int, tuple] = {}  # layer capacity -> (texture array, framebuffer)
         self.set_observed(np.zeros((self.nv, self.height, self.width), bool))
@@ -149,72 +204,143 @@ class GlBackend:
             self._targets[cap] = (tex, self.ctx.framebuffer([tex]))
         return self._targets[cap]
 
-    def _write_bones(self, S: np.ndarray) -> None:
-        """Upload the bone matrices (m, n_joints, 3, 4) of one chunk (rows 0..m-1) and bind the matrix textures."""
-        m = len(S)
-        self.bones.write(np.ascontiguousarray(S, np.float32).tobytes(), viewport=(0, 0, 3 * self.n_joints, m))
-        self.bones.use(2)
+    # --- the stages of one chunk (m hypotheses in `slot`) ---------------------------------------------
+    def _upload(self, slot: _Slot, chunk: np.ndarray) -> None:
+        """Poses (m, 40) (device FK) or bone matrices (m, J, 3, 4) (host FK) of one chunk into the slot."""
+        data = np.ascontiguousarray(chunk, np.float32)
+        if chunk.ndim == 2:
+            slot.poses.write(data.tobytes())
+        else:
+            slot.bones.write(data.tobytes(), viewport=(0, 0, 3 * self.n_joints, len(chunk)))
+
+    def _fk(self, slot: _Slot, m: int) -> None:
+        """The FK pass: the slot's m poses -> its bone texture rows 0..m-1."""
+        self.rig.bind_to_storage_buffer(2)
+        slot.poses.bind_to_storage_buffer(3)
+        slot.bones.bind_to_image(3, read=False, write=True)
+        self.fk["n_hyp"].value = m
+        self.fk.run(group_x=(m + 63) // 64)
+        self.ctx.memory_barrier()  # the matrices are visible to the draw's texel fetches
+
+    def _bind_draw_state(self, slot: _Slot) -> None:
+        import moderngl
+
+        slot.bones.use(2)
         self.viewproj.bind_to_uniform_block(0)
-
-    def _counts(self, S: np.ndarray) -> np.ndarray:
-        """Bone matrices (n, 17, 3, 4) -> counts (n, Nv, 3) int64 in the order R, B, H."""
-        import moderngl
-
-        S = np.asarray(S)
-        n = S.shape[0]
-        out = np.zeros((n, self.nv, 3), np.int64)
-        ctx = self.ctx
-        ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND)
-        ctx.enable(moderngl.CULL_FACE)
-        ctx.front_face = "cw"
-        ctx.cull_face = "back"
-        for s0 in range(0, n, self.max_chunk):
-            s1 = min(n, s0 + self.max_chunk)
-            m = s1 - s0
-            layers = m * self.nv
-            self._write_bones(S[s0:s1])
-            self.visited.bind_to_image(0, read=True, write=True)
-            self.visited_fbo.use()
-            self.visited_fbo.viewport = (0, 0, self.width, self.height)
-            try:
-                self.vao.render(moderngl.TRIANGLES, instances=layers)
-                ctx.memory_barrier()  # the bits are visible to the reduction
-                self.obs_bits.bind_to_image(1, read=True, write=False)
-                self.counts_buf.clear(size=layers * 8)
-                self.counts_buf.bind_to_storage_buffer(1)
-                self.reduce["layers"].value = layers
-                self.reduce.run(group_x=(layers * self.height + 63) // 64)
-                ctx.memory_barrier()
-            except BaseException:  # (e.g. KeyboardInterrupt) the bits may be left set: clear them all
-                self.visited.write(bytes(self.words * self.height * self.visited.layers * 4))
-                raise
-            bh = np.frombuffer(self.counts_buf.read(size=layers * 8), np.uint32).reshape(m, self.nv, 2)
-            out[s0:s1, :, 1] = bh[..., 0]
-            out[s0:s1, :, 2] = bh[..., 1]
-            out[s0:s1, :, 0] = self.obs_area[None, :] - bh[..., 1]
-        return out
-
-    def _render_layers(self, S: np.ndarray) -> np.ndarray:
-        """Model silhouettes (n, Nv, H, W) bool for at most one chunk of hypotheses (diagnostics, tests)."""
-        import moderngl
-
-        S = np.asarray(S)
-        n = S.shape[0]
-        if n > self.max_chunk:
-            raise ValueError(f"hypotheses: render_layers takes at most {self.max_chunk}, got {n}")
-        layers = n * self.nv
-        tex, fbo = self._target(layers)
-        self._write_bones(S)
         self.ctx.disable(moderngl.DEPTH_TEST | moderngl.BLEND)
         self.ctx.enable(moderngl.CULL_FACE)
         self.ctx.front_face = "cw"
         self.ctx.cull_face = "back"
+
+    def _draw(self, slot: _Slot, m: int) -> None:
+        """The coverage draw of m hypotheses x views into the bitmask."""
+        import moderngl
+
+        self._bind_draw_state(slot)
+        self.visited.bind_to_image(0, read=True, write=True)
+        self.visited_fbo.use()
+        self.visited_fbo.viewport = (0, 0, self.width, self.height)
+        self.vao.render(moderngl.TRIANGLES, instances=m * self.nv)
+        self.ctx.memory_barrier()  # the bits are visible to the reduction
+
+    def _reduce(self, slot: _Slot, m: int) -> None:
+        """Popcount the bitmask against the observation into the slot's counts (and clear it)."""
+        layers = m * self.nv
+        self.obs_bits.bind_to_image(1, read=True, write=False)
+        self.visited.bind_to_image(0, read=True, write=True)
+        slot.counts.clear(size=layers * 8)
+        slot.counts.bind_to_storage_buffer(1)
+        self.reduce["layers"].value = layers
+        self.reduce.run(group_x=(layers * self.height + 63) // 64)
+        self.ctx.memory_barrier()
+
+    def _readback(self, slot: _Slot, m: int, out: np.ndarray) -> None:
+        """The slot's counts (m, Nv) -> out (m, Nv, 3) R, B, H."""
+        bh = np.frombuffer(slot.counts.read(size=m * self.nv * 8), np.uint32).reshape(m, self.nv, 2)
+        out[:, :, 1] = bh[..., 0]
+        out[:, :, 2] = bh[..., 1]
+        out[:, :, 0] = self.obs_area[None, :] - bh[..., 1]
+
+    def _prepare(self, Y: np.ndarray) -> np.ndarray:
+        """What goes up for a chunk: the poses themselves (device FK) or their bone matrices (host)."""
+        return Y if self.device_fk else self._skin(Y)
+
+    def _load(self, slot: _Slot, Y: np.ndarray) -> None:
+        self._upload(slot, self._prepare(Y))
+        if self.device_fk:
+            self._fk(slot, len(Y))
+
+    def _counts(self, Y: np.ndarray) -> np.ndarray:
+        n = len(Y)
+        out = np.zeros((n, self.nv, 3), np.int64)
+        pending = None
+        try:
+            for k, s0 in enumerate(range(0, n, self.max_chunk)):
+                s1 = min(n, s0 + self.max_chunk)
+                slot = self._slots[k % 2]
+                self._load(slot, Y[s0:s1])
+                self._draw(slot, s1 - s0)
+                self._reduce(slot, s1 - s0)
+                if pending is not None:  # chunk k is queued: now wait for chunk k-1's counts
+                    self._readback(pending[0], pending[2] - pending[1], out[pending[1]:pending[2]])
+                pending = (slot, s0, s1)
+            if pending is not None:
+                self._readback(pending[0], pending[2] - pending[1], out[pending[1]:pending[2]])
+        except BaseException:  # (e.g. KeyboardInterrupt) the bits may be left set: clear them all
+            self.visited.write(bytes(self.words * self.height * self.visited.layers * 4))
+            raise
+        return out
+
+    def _render_chunk(self, slot: _Slot, m: int) -> np.ndarray:
+        """Model silhouettes (m, Nv, H, W) bool of the m hypotheses loaded in ``slot``."""
+        import moderngl
+
+        layers = m * self.nv
+        tex, fbo = self._target(layers)
+        self._bind_draw_state(slot)
         fbo.use()
         fbo.viewport = (0, 0, self.width, self.height)
         fbo.clear(0.0, 0.0, 0.0, 0.0)
         self.mask_vao.render(moderngl.TRIANGLES, instances=layers)
         img = np.frombuffer(tex.read(), np.uint8).reshape(tex.layers, self.height, self.width)[:layers]
-        return img.reshape(n, self.nv, self.height, self.width) > 0
+        return img.reshape(m, self.nv, self.height, self.width) > 0
+
+    def _silhouettes(self, Y: np.ndarray, host_matrices: bool = False) -> np.ndarray:
+        parts = []
+        for s0 in range(0, len(Y), self.max_chunk):
+            chunk = Y[s0:s0 + self.max_chunk]
+            if host_matrices:
+                self._upload(self._slots[0], chunk)
+            else:
+                self._load(self._slots[0], chunk)
+            parts.append(self._render_chunk(self._slots[0], len(chunk)))
+        return np.concatenate(parts)
+
+    def _profile(self, Y: np.ndarray) -> dict:
+        """Seconds per stage (``STAGES``) for one chunk of Y, the device drained after each stage."""
+        Y = Y[:self.max_chunk]
+        m, slot, ctx = len(Y), self._slots[0], self.ctx
+        out = np.zeros((m, self.nv, 3), np.int64)
+        t = {}
+
+        def timed(stage, fn, *a):
+            ctx.finish()
+            t0 = time.perf_counter()
+            r = fn(*a)
+            ctx.finish()
+            t[stage] = t.get(stage, 0.0) + time.perf_counter() - t0
+            return r
+
+        if self.device_fk:
+            timed("upload", self._upload, slot, Y)
+            timed("fk", self._fk, slot, m)
+        else:
+            S = timed("fk", self._skin, Y)
+            timed("upload", self._upload, slot, S)
+        timed("draw", self._draw, slot, m)
+        timed("reduce", self._reduce, slot, m)
+        timed("readback", self._readback, slot, m, out)
+        return {"hypotheses": m, **{s: t[s] for s in STAGES}}
 
     # every entry point makes this backend's context current (several contexts may live in a process)
     def set_observed(self, masks: np.ndarray) -> None:
@@ -222,15 +348,38 @@ class GlBackend:
         with self.ctx:
             self._set_observed(masks)
 
-    def counts(self, S: np.ndarray) -> np.ndarray:
-        """Bone matrices (n, 17, 3, 4) -> counts (n, Nv, 3) int64 in the order R, B, H."""
+    def counts(self, Y: np.ndarray) -> np.ndarray:
+        """Poses (n, 40) -> counts (n, Nv, 3) int64 in the order R, B, H."""
         with self.ctx:
-            return self._counts(S)
+            return self._counts(np.asarray(Y))
 
-    def render_layers(self, S: np.ndarray) -> np.ndarray:
-        """Model silhouettes (n, Nv, H, W) bool for at most one chunk of hypotheses (diagnostics, tests)."""
+    def silhouettes(self, Y: np.ndarray) -> np.ndarray:
+        """Poses (n, 40) -> model silhouettes (n, Nv, H, W) bool (FK where ``device_fk`` says)."""
         with self.ctx:
-            return self._render_layers(S)
+            return self._silhouettes(np.asarray(Y))
+
+    def render(self, S: np.ndarray) -> np.ndarray:
+        """Bone matrices (n, J, 3, 4) from the host -> model silhouettes (n, Nv, H, W) bool (tests)."""
+        with self.ctx:
+            return self._silhouettes(np.asarray(S), host_matrices=True)
+
+    def profile(self, Y: np.ndarray) -> dict:
+        """{"hypotheses": m, stage: seconds} for one chunk of poses Y (the first ``max_chunk``), with
+        the device drained between stages, so the split is the device's (benchmarks)."""
+        with self.ctx:
+            return self._profile(np.asarray(Y))
+
+    def fk_matrices(self, Y: np.ndarray) -> np.ndarray:
+        """The device FK pass's skinning matrices (n, J, 3, 4) float32 for poses Y (tests)."""
+        out = []
+        with self.ctx:
+            for s0 in range(0, len(Y), self.max_chunk):
+                chunk = np.asarray(Y[s0:s0 + self.max_chunk])
+                self._upload(self._slots[0], chunk)
+                self._fk(self._slots[0], len(chunk))
+                rows = np.frombuffer(self._slots[0].bones.read(), np.float32)
+                out.append(rows.reshape(self.max_chunk, self.n_joints, 3, 4)[:len(chunk)].copy())
+        return np.concatenate(out)
 
     def release(self) -> None:
         if self.ctx is None:
@@ -246,7 +395,9 @@ class GlBackend:
             fbo.release()
             tex.release()
         self._targets.clear()
-        for obj in (self.vao, self.mask_vao, self.vbo_pos, self.vbo_bone, self.vbo_w, self.ibo, self.bones, self.viewproj,
-                    self.counts_buf, self.obs_bits, self.visited, self.visited_fbo, self.reduce, self.prog,
+        for slot in self._slots:
+            slot.release()
+        for obj in (self.vao, self.mask_vao, self.vbo_pos, self.vbo_bone, self.vbo_w, self.ibo, self.viewproj,
+                    self.obs_bits, self.visited, self.visited_fbo, self.reduce, self.fk, self.rig, self.prog,
                     self.mask_prog):
             obj.release()

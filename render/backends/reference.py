@@ -23,6 +23,8 @@ import os
 
 import numpy as np
 
+from render.backends import HostKinematics
+
 # where pyrender's kept sample lies relative to the pixel centre, in image px (u right, v down)
 SAMPLE0_OFFSET = (0.375 - 0.5, 0.5 - 0.125)
 
@@ -78,7 +80,7 @@ def _worker(conn, width, height, faces, cams, near, far, platform):
         conn.send(("ok", out))
 
 
-class ReferenceBackend:
+class ReferenceBackend(HostKinematics):
     """R, B, H counts with pyrender in a spawned worker process. ``cameras`` at the scoring resolution."""
 
     name = "reference"
@@ -88,6 +90,7 @@ class ReferenceBackend:
         self.nv = len(cameras)
         self.width, self.height = cameras[0].width, cameras[0].height
         self.timeout = timeout
+        self.skeleton = body.skeleton
         self.rest = np.asarray(body.vertices, np.float64)
         self.bidx = np.asarray(body.bone_index, np.int64)
         self.bw = np.asarray(body.bone_weight, np.float64)
@@ -140,7 +143,7 @@ class ReferenceBackend:
             out += self.bw[None, :, q, None] * per_bone[:, self.bidx[:, q], v]
         return out.astype(np.float32)
 
-    def counts(self, S: np.ndarray) -> np.ndarray:
+    def counts_skinned(self, S: np.ndarray) -> np.ndarray:
         """Bone matrices (n, 17, 3, 4) -> counts (n, Nv, 3) int64 in the order R, B, H."""
         S = np.asarray(S, np.float64)
         parts = [self._call("counts", self._posed(S[i:i + 32])) for i in range(0, S.shape[0], 32)]

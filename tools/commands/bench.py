@@ -5,12 +5,12 @@ from __future__ import annotations
 def bench_scorer_cmd(args) -> int:
     import json
 
-    from tools.bench import MAIN_BACKENDS, bench_scorer, format_scorer
+    from tools.bench import MAIN_BACKENDS, VARIANTS, bench_scorer, format_scorer
 
     backends = tuple(args.backends.split(",")) if args.backends else MAIN_BACKENDS
-    bad = [b for b in backends if b not in MAIN_BACKENDS]
+    bad = [b for b in backends if b not in VARIANTS]
     if bad:
-        raise ValueError(f"--backends: unknown backend {bad[0]!r}; expected a comma list of {','.join(MAIN_BACKENDS)}")
+        raise ValueError(f"--backends: unknown backend {bad[0]!r}; expected a comma list of {','.join(VARIANTS)}")
     try:
         w, h = (int(x) for x in args.resolution.lower().split("x"))
     except ValueError:
@@ -27,9 +27,12 @@ def bench_scorer_cmd(args) -> int:
 def register(sub) -> None:
     p = sub.add_parser("bench", help="benchmarks (hypotheses per second of the scorer backends)")
     bsub = p.add_subparsers(dest="bench", metavar="WHAT")
-    s = bsub.add_parser("scorer", help="cpu / gl batched / gl one at a time / reference (pyrender), side by side")
+    s = bsub.add_parser("scorer", help="cpu / gl (device FK) / gl host FK / gl one at a time / reference (pyrender), "
+                                       "side by side, with batch sizes up to 65,536 and gl's time per stage")
     s.add_argument("--json", action="store_true", help="print the result as JSON (keys hyp_per_s, ratio_vs_reference)")
-    s.add_argument("--backends", default="", help="comma list (default: all of cpu,gl,gl_single,reference)")
+    s.add_argument("--backends", default="", help="comma list of cpu,gl,reference and the gl variants gl_hostfk "
+                                                  "(host forward kinematics), gl_single (one hypothesis per draw) "
+                                                  "(default: all)")
     s.add_argument("--resolution", default="160x120", help="scoring resolution WIDTHxHEIGHT px (default 160x120)")
     s.add_argument("--batch", type=int, default=1024, help="hypotheses per call (default 1024)")
     s.add_argument("--subject", default="S1", help="body subject (default S1)")

@@ -1,6 +1,8 @@
 """`gidrmbo estimate`: run a tracker on a dataset against its rendered truth."""
 from __future__ import annotations
 
+from render.backends import CHOICES as BACKEND_CHOICES
+
 
 def estimate(args) -> int:
     from tools.commands.generate import parse_resolution
@@ -35,7 +37,8 @@ def register(sub) -> None:
     p.add_argument("--model", help="GIDRM model file (gidrmbo train); needed by --tracker gidrmbo")
     p.add_argument("--frames", help="START:STOP window of frames (default: all)")
     p.add_argument("--resolution", default="160x120", help="scoring resolution WIDTHxHEIGHT (default 160x120)")
-    p.add_argument("--backend", default="auto", choices=["auto", "cpu", "gl", "reference"], help="scorer backend")
+    p.add_argument("--backend", default="auto", choices=BACKEND_CHOICES,
+                   help="scorer backend (auto: the fastest measured on this machine, cached)")
     p.add_argument("--subject", help="body the scorer uses (default: the dataset's subject)")
     p.add_argument("--full-body", action="store_true", help="score with the full mesh instead of the coarse one")
     p.add_argument("--budget", type=int, help="objective evaluations per frame for baselines "

@@ -9,6 +9,8 @@ from __future__ import annotations
 import json
 import sys
 
+from render.backends import CHOICES as BACKEND_CHOICES
+
 
 def errors(args) -> int:
     from tools.commands.generate import parse_resolution
@@ -102,7 +104,8 @@ def register(sub) -> None:
     e.add_argument("--budget-seeds", help="seeds of the budget sweep (default: --seeds)")
     e.add_argument("--resolution", help="scoring resolution WIDTHxHEIGHT (default 160x120)")
     e.add_argument("--data-resolution", help="rendered dataset resolution (default 640x480)")
-    e.add_argument("--backend", default="auto", choices=["auto", "cpu", "gl", "reference"], help="scorer backend")
+    e.add_argument("--backend", default="auto", choices=BACKEND_CHOICES,
+                   help="scorer backend (auto: the fastest measured on this machine, cached)")
     e.add_argument("--workers", type=int, default=1,
                    help="run the independent runs on N local Dask worker processes (default 1: in this process)")
     e.add_argument("--rerun-stale", action="store_true",
