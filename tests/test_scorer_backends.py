@@ -131,3 +131,38 @@ def test_auto_measurement_is_real_and_short(tmp_path, monkeypatch):
     monkeypatch.setenv("GIDRMBO_CACHE", str(tmp_path))
     m = auto.measure(batch=16, repeats=1)
     assert set(m["rates"]) == {"cpu", "gl"} and all(r > 0 for r in m["rates"].values())
+
+
+def test_warmup_compiles_every_kernel_signature_the_scorer_then_uses():
+    """In a new process: after render.warmup's compile step (what the set-up command runs, which
+    numba caches), scoring like an estimate does -- cpu backend, full and coarse body, small and
+    large batches, FK from a worker thread -- needs no kernel signature that was not compiled."""
+    import os
+    import subprocess
+    import sys
+
+    probe = (
+        "import json, threading\n"
+        "import numba\n"
+        "from render import Scorer, kinematics, warmup\n"
+        "from render.backends import cpu\n"
+        "from render.backends.auto import workload\n"
+        "from scenes.body import get_body\n"
+        "ks = [v for m in (kinematics, cpu) for v in vars(m).values()\n"
+        "      if isinstance(v, numba.core.registry.CPUDispatcher)]\n"
+        "warmup.compile_kernels()\n"
+        "before = {k.py_func.__name__: sorted(map(str, k.signatures)) for k in ks}\n"
+        "body, cams, truth, Y = workload(100)\n"
+        "for b in (body, get_body('S2', coarse=False)):\n"
+        "    with Scorer(b, cams, backend='cpu') as s:\n"
+        "        s.observe(s.silhouettes(truth)[0]); s.counts(Y[:3]); s.score(Y)\n"
+        "t = threading.Thread(target=kinematics.skinning_matrices, args=(Y, body.skeleton)); t.start(); t.join()\n"
+        "after = {k.py_func.__name__: sorted(map(str, k.signatures)) for k in ks}\n"
+        "print(json.dumps([before, after]))\n")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = subprocess.run([sys.executable, "-c", probe], cwd=root, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    before, after = json.loads(out.stdout.strip().splitlines()[-1])
+    for entry in ("_skin_serial", "_skin_parallel", "_count_range", "_counts_kernel", "_render_kernel"):
+        assert before[entry], entry  # the hot path's entry points are compiled by the warm-up
+    assert after == before

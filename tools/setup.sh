@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Set up gidrmbo on a fresh Debian 12 machine: the system packages EGL needs (only those missing),
-# a virtual environment in .venv, and the project with its test extras. Safe to run again.
+# a virtual environment in .venv, the project with its test extras, and the scorer's compiled kernels.
+# Safe to run again.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -29,4 +30,6 @@ PY=${PYTHON:-python3}
 if ! log=$(.venv/bin/python -m pip install -q -U 'PyOpenGL>=3.1.7,<3.2' 2>&1); then
   echo "$log" >&2; exit 1
 fi
+# compile the scorer's numba kernels now (and measure the auto backend), not on the first estimate's first frame
+.venv/bin/python -m render.warmup
 echo "gidrmbo is set up in .venv ($(.venv/bin/python -c 'import tools; print(tools.__version__)'))"
