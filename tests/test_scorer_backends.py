@@ -9,6 +9,7 @@ import render
 from render import backends
 from render.backends import auto
 from render.backends.gl import GlBackend
+from render.scorer import resolve_backend
 from scenes.body import get_body
 from scenes.cameras import humaneva3
 from scenes.skeleton import skinning_matrices
@@ -115,7 +116,7 @@ def test_auto_measures_once_then_reads_the_cache(tmp_path, monkeypatch):
     assert first["backend"] == "gl" and not first["cached"] and len(calls) == 1
     stored = json.loads((tmp_path / auto.CACHE_NAME).read_text())
     assert stored["backend"] == "gl" and stored["fingerprint"] == auto.fingerprint()
-    assert render.scorer.resolve_backend("auto") == "gl" and len(calls) == 1  # from the cache
+    assert resolve_backend("auto") == "gl" and len(calls) == 1  # from the cache
     # another machine (fingerprint) or a broken file: measured again
     monkeypatch.setattr(auto, "measure", fake_measure({"cpu": 300.0, "gl": 250.0}))
     stored["fingerprint"]["renderer"] = "some other GPU"
