@@ -15,7 +15,7 @@ write one more).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -290,7 +290,21 @@ def _pick_map(names: list[str], joint_map, where: str, parents, rest) -> tuple[s
 
 
 
-def read_bvh(path, joint_map=None, units: str = "auto", up: str = "y") -> tuple[SourceTake, dict[str, Drive]]:
+def is_reference_line(bvh: BvhFile) -> bool:
+    """True when the first motion line is a reference pose written before the take, as in the CMU
+    cgspeed conversions: its position channels equal the next line's, and its rotations are few
+    whole degrees (a T-pose with a handful of fixed values) while the next line's are not."""
+    if len(bvh.frames) < 3:
+        return False
+    is_pos = np.array([c.lower().endswith("position") for ch in bvh.channels for c in ch])
+    first, second = bvh.frames[0], bvh.frames[1]
+    rot0, rot1 = first[~is_pos], second[~is_pos]
+    return bool(np.array_equal(first[is_pos], second[is_pos]) and np.all(rot0 == np.round(rot0))
+                and np.count_nonzero(rot0) <= max(3, rot0.size // 8) and np.any(rot1 != np.round(rot1)))
+
+
+def read_bvh(path, joint_map=None, units: str = "auto", up: str = "y", reference_line: str = "auto"
+             ) -> tuple[SourceTake, dict[str, Drive]]:
     """Parse a BVH file into a :class:`SourceTake` in the project's axes and mm, and its joint map
     resolved for this file (one joint name per field; see :func:`resolve_joint_map`; synthetic aim
     points it needs are added to the take as channel-less joints, and ``meta["aim_fallbacks"]`` says
@@ -299,9 +313,16 @@ def read_bvh(path, joint_map=None, units: str = "auto", up: str = "y") -> tuple[
     ``up``: the file's up axis (BVH convention: y). The file's left axis is taken from its hips
     (left hip minus right hip, snapped to an axis); forward = left x up. ``units``: one of
     :data:`BVH_UNITS` or ``"auto"`` (the unit that makes thigh + shank closest to 850 mm).
+    ``reference_line``: "auto" drops a first motion line that is a reference pose, not part of the
+    take (:func:`is_reference_line`; ``meta["reference_line_dropped"]``), "keep" keeps every line.
     """
     path = Path(path)
+    if reference_line not in ("auto", "keep"):
+        raise ValueError(f"{path}: reference_line must be 'auto' or 'keep', got {reference_line!r}")
     bvh = parse_bvh(read_source_text(path, "BVH"), where=str(path))
+    dropped = reference_line == "auto" and is_reference_line(bvh)
+    if dropped:
+        bvh = replace(bvh, frames=bvh.frames[1:])
     rest = np.zeros((len(bvh.names), 3))
     for j, p in enumerate(bvh.parents):
         rest[j] = bvh.offsets[j] + (rest[p] if p >= 0 else 0.0)
@@ -351,16 +372,18 @@ def read_bvh(path, joint_map=None, units: str = "auto", up: str = "y") -> tuple[
                       (trf[:, root] * mm) @ C.T, np.arange(T) * bvh.frame_time,
                       {"format": "bvh", "joint_map": mname, "units": units, "up": up, "loop": "none",
                        "axes_to_project": C.tolist(), **({"aim_fallbacks": res.fallbacks} if res.fallbacks else {}),
-                       **({"ignored_frame_lines": bvh.ignored_frame_lines} if bvh.ignored_frame_lines else {})})
+                       **({"ignored_frame_lines": bvh.ignored_frame_lines} if bvh.ignored_frame_lines else {}),
+                       **({"reference_line_dropped": True} if dropped else {})})
     return take, jmap
 
 
 def load_bvh(path, fps: float | None = None, subject="S1", joint_map=None, units: str = "auto",
-             up: str = "y", floor: str | None = "auto") -> Motion:
+             up: str = "y", floor: str | None = "auto", reference_line: str = "auto") -> Motion:
     """A BVH take as a Motion for ``subject``. ``joint_map``: a name in :data:`BVH_JOINT_MAPS`, a dict
     ``{project joint: Drive}``, or None to pick the first map whose joints the file has (candidate
-    names resolved per file; ``meta["dof_sources"]`` names the joints actually used)."""
-    take, jmap = read_bvh(path, joint_map, units, up)
+    names resolved per file; ``meta["dof_sources"]`` names the joints actually used).
+    ``reference_line``: see :func:`read_bvh` (a leading reference pose is dropped by default)."""
+    take, jmap = read_bvh(path, joint_map, units, up, reference_line)
     return take_to_motion(take, jmap, fps, subject, floor, _attribution(take))
 
 

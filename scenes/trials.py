@@ -10,14 +10,13 @@
 | jog-1 | humanoid3d_jog, one captured cycle looped | 0-1.4 of the loop | straight, along a diagonal |
 | jog-2 | humanoid3d_jog, one captured cycle looped | 1.8-3.2 of the loop | straight, the other way |
 | jog-train | humanoid3d_run, one captured cycle looped | 0-4 of the loop | training only (3.6 m/s) |
-| jog-train-cmu | CMU 02_03.bvh (cgspeed BVH) | 0.034-end (1.4 s) | training only (2.6 m/s, another subject) |
+| jog-train-cmu | CMU 02_03.bvh (cgspeed BVH) | whole take (1.4 s) | training only (2.6 m/s, another subject) |
 
 Honesty notes. The walk trials are disjoint stretches of two real 120 Hz takes. The only real jog is a
 single cleaned DeepMimic cycle (0.87 s): jog-1 and jog-2 are disjoint *time* windows of that cycle
 looped, so they repeat the same captured strides at different phases and headings; training for
 jogging therefore uses different captures, never the jog's frames: the DeepMimic run cycle (3.6 m/s)
-and the CMU jog 02_03 (2.6 m/s; its first motion line is the cgspeed T-pose reference, so the window
-starts at 0.034 s, one frame at 30 Hz).
+and the CMU jog 02_03 (2.6 m/s; the BVH reader drops its first motion line, the cgspeed T-pose reference).
 
 Every trial is resampled at the source level to the requested rate, retargeted to the subject,
 and moved rigidly on the floor: turned about the vertical (the jogs, to run ~4 m along a diagonal),
@@ -66,8 +65,8 @@ TRIALS: dict[str, Trial] = {t.name: t for t in (
           description="training window: real walking, take 2, 6 s to the end"),
     Trial("jog-train", "humanoid3d_run.txt", 0.0, 4.0, loop_cycles=6, training=True,
           description="training window for jogging: the run cycle (another capture) looped, 0-4 s"),
-    Trial("jog-train-cmu", "02_03.bvh", 0.034, None, training=True,
-          description="training window for jogging: CMU subject 2's jog (cgspeed BVH), after its T-pose line"),
+    Trial("jog-train-cmu", "02_03.bvh", 0.0, None, training=True,
+          description="training window for jogging: CMU subject 2's jog (cgspeed BVH), the whole take"),
 )}
 TEST_TRIALS = tuple(n for n, t in TRIALS.items() if not t.training)
 TRAINING_WINDOWS = tuple(n for n, t in TRIALS.items() if t.training)

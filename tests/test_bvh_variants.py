@@ -198,3 +198,34 @@ def test_shared_take_with_lfingers_names_gives_the_same_poses(tmp_path):
     assert np.max(np.abs(ma.poses - mb.poses)) < 1e-9
     st = gait_stats(ma)
     assert 2.0 < st["speed_mps"] < 3.2  # README: a jog at about 2.6 m/s
+
+
+def test_a_cgspeed_reference_line_is_dropped_and_an_ordinary_first_frame_kept(tmp_path):
+    """cgspeed files start with a T-pose line (the root where frame 1 is, a few whole-degree values);
+    the reader drops it, and only it: the take then equals the file written without it."""
+    vals = cmu_motion(still_fingers=False)
+    plain = write_bvh(tmp_path / "plain.bvh", *variant(), vals)
+    lines = plain.read_text().splitlines()
+    at = next(i for i, ln in enumerate(lines) if ln.startswith("Frame Time"))
+    first = np.array(lines[at + 1].split(), dtype=float)
+    ref = np.zeros_like(first)
+    ref[:3] = first[:3]  # the root translation of the first real frame
+    ref[[9, 24, 47, 50]] = (-21, 21, -16, 11)  # a handful of fixed whole degrees, the rest zero
+    text = "\n".join(lines[:at - 1] + [f"Frames: {T + 1}", lines[at], " ".join(f"{x:g}" for x in ref)]
+                     + lines[at + 1:]) + "\n"
+    with_ref = tmp_path / "with_reference.bvh"
+    with_ref.write_text(text)
+    a, b = _load(plain), _load(with_ref)
+    assert b.meta.get("reference_line_dropped") and "reference_line_dropped" not in a.meta
+    assert len(a) == len(b) == T and np.max(np.abs(a.poses - b.poses)) < 1e-9
+    kept = load_motion(with_ref, subject="S1", reference_line="keep")
+    assert len(kept) == T + 1  # the joint angles after it are the same (the floor shift sees one more pose)
+    d = layout.wrap_angle(kept.poses[1:, layout.POSE] - a.poses[:, layout.POSE])  # angles unwrap from frame 0
+    assert np.max(np.abs(d)) < 1e-9
+
+
+@needs_cgspeed
+def test_every_cgspeed_take_loses_its_reference_line():
+    for name in CGSPEED_TAKES:
+        take, _ = read_bvh(CGSPEED / name)
+        assert take.meta.get("reference_line_dropped"), name

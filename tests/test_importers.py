@@ -165,8 +165,9 @@ def bvh_source_fk(path):
 @pytest.mark.parametrize("take", ["01_01.bvh"])
 def test_cmu_bvh_round_trip_within_1mm(take):
     path = BVH_DIR / take
-    m = load_bvh(path, subject="S2")
+    m = load_bvh(path, subject="S2", reference_line="keep")  # every line, as the raw FK below reads them
     assert m.meta["joint_map"] == "cmu" and m.meta["units"] == "cmu"
+    assert len(load_bvh(path, subject="S2")) == len(m) - 1  # by default the cgspeed T-pose line goes
     C = np.array(m.meta["axes_to_project"])
     assert np.allclose(C, [[0, 0, 1], [1, 0, 0], [0, 1, 0]])  # CMU: +z forward, +x left, +y up
     raw = bvh_source_fk(path)

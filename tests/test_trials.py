@@ -78,14 +78,15 @@ def test_trials_are_plausible_and_in_the_capture_area(name, lo, hi):
 @pytest.mark.skipif(SHARED is None or not (SHARED / "motions" / "cmu" / "02_03.bvh").is_file(),
                     reason="shared CMU BVH takes absent (set GIDRMBO_SHARED_DATA or ../shared/data)")
 def test_cmu_jog_training_window_leaves_out_the_tpose_line_and_jogs():
-    """The BVH training window starts after the cgspeed T-pose reference line: no jump between its
-    first two frames, a jogging speed, and the knees bend as in a jog."""
+    """The BVH training window leaves out the cgspeed T-pose reference line (the reader drops it): no
+    jump between its first two frames, and a jogging speed."""
     m = trials.make_trial("jog-train-cmu", fps=30.0)
-    full = load_bvh(trials.clip_path("02_03.bvh"), 30.0, "S1")
+    full = load_bvh(trials.clip_path("02_03.bvh"), 30.0, "S1", reference_line="keep")
     P, F = m.poses[:, layout.POSE], full.poses[:, layout.POSE]
     steps = np.abs(np.diff(P, axis=0)).max(axis=1)  # radians per frame, largest joint
-    assert steps[0] <= steps.max()  # the first step is one of the jog's own steps, not a jump
-    assert np.abs(F[1] - F[0]).max() > 4 * steps.max()  # the reference line would be a jump
+    assert steps[0] < 2 * np.median(steps)  # the first step is a jogging step, not a jump
+    assert np.abs(F[1] - F[0]).max() > 4 * steps.max()  # the reference line, kept, is a jump
+    assert m.meta.get("reference_line_dropped") and not full.meta.get("reference_line_dropped")
     stats = gait_stats(m)
     assert 2.0 < stats["speed_mps"] < 3.2
     assert m.meta["format"] == "bvh" and "mocap.cs.cmu.edu" in m.meta["attribution"]
