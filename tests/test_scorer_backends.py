@@ -5,7 +5,6 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-import render
 from render import backends
 from render.backends import auto
 from render.backends.gl import GlBackend
