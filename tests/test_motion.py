@@ -27,8 +27,10 @@ def _write(path, header, poses=np.zeros((3, 40))):
 
 @pytest.mark.parametrize("header,needle", [
     ({"subject": "S1"}, "'fps'"),
-    ([1, 2], "'fps'"),
+    ([1, 2], "header must be a JSON object"),
     ({"fps": "fast"}, "'fps' must be a number"),
+    ({"fps": 0}, "'fps' must be a number in [1, 10000]"),
+    ({"fps": 30, "subject": ["S1"]}, "'subject' must be a string"),
     ({"fps": 30, "layout_version": "2.0"}, "'layout_version'"),
 ])
 def test_bad_motion_files_name_the_field(tmp_path, header, needle):
@@ -44,13 +46,13 @@ def test_pickled_npz_is_refused_without_advice_to_unpickle(tmp_path):
     np.savez(p, poses=np.array([object()], dtype=object), header=np.array(json.dumps({"fps": 30})))
     with pytest.raises(ValueError) as e:
         Motion.load(p)
-    assert "allow_pickle" not in str(e.value) and "not a gidrmbo motion npz" in str(e.value)
+    assert "allow_pickle" not in str(e.value) and "array 'poses': holds Python objects" in str(e.value)
 
 
 def test_wrong_shape_and_nan_poses(tmp_path):
     p = tmp_path / "short.npz"
     _write(p, {"fps": 30}, np.zeros((3, 39)))
-    with pytest.raises(ValueError, match=r"expected shape \(n, 40\)"):
+    with pytest.raises(ValueError, match=r"shape \(3, 39\), expected \(T, 40\)"):
         Motion.load(p)
     Y = np.zeros((3, 40))
     Y[1, 31] = np.nan
