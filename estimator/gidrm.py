@@ -32,8 +32,6 @@ no pickle.
 """
 from __future__ import annotations
 
-import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -42,7 +40,7 @@ from estimator import rootmotion
 from estimator.backmap import OLSBackMap
 from estimator.gpdm import GPDM
 from estimator.sparse_gpdm import gpdm_from_state, make_gpdm
-from scenes import layout
+from scenes import atomic, layout
 
 FORMAT = "gidrmbo-gidrm"
 FORMAT_VERSION = 1
@@ -357,7 +355,6 @@ class GIDRM:
     def save(self, path) -> None:
         """Write the fitted model to one .npz (JSON header + arrays, no pickle); atomic replace."""
         self._check()
-        path = Path(path)
         header = {"format": FORMAT, "format_version": FORMAT_VERSION, "layout_version": layout.LAYOUT_VERSION,
                   "params": self.get_params(), "training": self.training_, "fps": self.fps_,
                   "height_mm": self.height_mm_, "sub": {}}
@@ -366,32 +363,25 @@ class GIDRM:
             meta, arr = getattr(self, f"{name}_").get_state(name)
             header["sub"][name] = meta
             arrays.update(arr)
-        tmp = path.with_name(path.name + ".tmp.npz")
-        np.savez_compressed(tmp, header=np.array(json.dumps(header)), **arrays)
-        os.replace(tmp, path)
+        atomic.save_npz(path, header, arrays)
 
     @classmethod
     def load(cls, path) -> "GIDRM":
+        """Read a model written by :meth:`save`; the header's fields and every array's dtype, shape
+        (consistent across arrays), finiteness and range are checked first (:func:`check_state`)."""
         path = Path(path)
-        if not path.exists():
-            raise FileNotFoundError(f"{path}: no such GIDRM model file")
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                header = json.loads(str(z["header"]))
-                arrays = {k: z[k] for k in z.files if k != "header"}
-        except (KeyError, ValueError, OSError, json.JSONDecodeError) as e:
-            # never echo numpy's "load it unsafely with allow_pickle" advice about an untrusted file
-            raise ValueError(f"{path}: not a GIDRM model npz (needs a JSON 'header' array; {type(e).__name__})") from None
-        fmt = header.get("format") if isinstance(header, dict) else None
+        header, arrays = atomic.load_npz(path, "GIDRM model", max_bytes=MAX_MODEL_ARRAY_BYTES)
+        fmt = header.get("format")
         if fmt != FORMAT:
             raise ValueError(f"{path}: header field 'format' is {fmt!r}, expected {FORMAT!r} "
-                             f"(train one with `gidrmbo train`)")
+                             f"(train one with `gidrmbo train`)"[:300])
         if header.get("layout_version") != layout.LAYOUT_VERSION:
             raise ValueError(f"{path}: header field 'layout_version' is {header.get('layout_version')!r}, this code "
-                             f"uses layout {layout.LAYOUT_VERSION!r}; retrain the model")
+                             f"uses layout {layout.LAYOUT_VERSION!r}; retrain the model"[:300])
         if header.get("format_version") != FORMAT_VERSION:
             raise ValueError(f"{path}: header field 'format_version' is {header.get('format_version')!r}, expected "
-                             f"{FORMAT_VERSION}")
+                             f"{FORMAT_VERSION}"[:300])
+        check_state(header, arrays, str(path))
         try:
             m = cls(**{"root": "absolute", **header["params"]})  # models from before the relative root
             m.training_ = header["training"]
@@ -399,9 +389,119 @@ class GIDRM:
             m.height_mm_ = float(header.get("height_mm", subject_height(None)))
             for name in SUBVECTORS:
                 setattr(m, f"{name}_", SubVectorModel.from_state(name, header["sub"][name], arrays))
-        except KeyError as e:
-            raise ValueError(f"{path}: GIDRM model is missing field or array {e.args[0]!r}") from None
+        except (KeyError, TypeError, ValueError) as e:
+            raise ValueError(f"{path}: GIDRM model field or array {str(e).splitlines()[0][:120]} is invalid") from None
         return m
+
+
+MAX_MODEL_ARRAY_BYTES = 1 << 30  # 1 GiB: the largest array of a model file
+_MAX_Q = 32  # latent dimensions a model may have
+
+
+def _state_specs(name: str, kind: str) -> dict:
+    """array key -> (dims, dtype kind) of one sub-vector model's state; dims are numbers or names
+    bound on first use (F features, N training frames, q latent dims, S sequences, M inducing
+    points, C back-mapping centres: its MSE path has one entry per centre)."""
+    g, b = f"{name}.gpdm.", f"{name}.backmap."
+    specs = {f"{name}.offset": (("F",), "f"), g + "X": (("N", "q"), "f"), g + "beta": ((2,), "f"),
+             g + "alpha": ((4,), "f"), g + "w": (("F",), "f"), g + "mean": (("F",), "f"), g + "Y": (("N", "F"), "f"),
+             g + "lengths": (("S",), "i"), b + "centres": (("C", "F"), "f"), b + "centre_index": (("C",), "i"),
+             b + "W_D": (("C", "q"), "f"), b + "mse_path": (("C",), "f")}
+    if kind == "sparse":
+        specs.update({g + "Z": (("M", "q"), "f"), g + "inducing_index": (("M",), "i")})
+    return specs
+
+
+def check_state(header: dict, arrays: dict, where: str) -> None:
+    """Check a model file's header fields and arrays before a model is built from them; ValueError
+    ``"{where}: ..."`` naming the field or array and what was expected."""
+    from scenes.jsonio import integer, number
+
+    h = f"{where}: header"
+    params = header.get("params")
+    known = set(GIDRM().get_params())
+    if not isinstance(params, dict) or set(params) - known:
+        raise ValueError(f"{h} field 'params' must be an object with keys among {', '.join(sorted(known))}")
+    integer(params, "q", f"{h} params", 1, _MAX_Q) if "q" in params else None
+    for key, v in params.items():
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            number(params, key, f"{h} params")
+    if params.get("root", "absolute") not in ROOT_MODES:
+        raise ValueError(f"{h} params field 'root' must be one of {', '.join(ROOT_MODES)}")
+    if not isinstance(header.get("training", []), list):
+        raise ValueError(f"{h} field 'training' must be a list")
+    if "fps" in header:
+        number(header, "fps", h, 1.0, 10000.0)
+    if "height_mm" in header:
+        number(header, "height_mm", h, 0.0, 1e5, lo_open=True)
+    sub = header.get("sub")
+    if not isinstance(sub, dict) or not all(isinstance(sub.get(n), dict) for n in SUBVECTORS):
+        raise ValueError(f"{h} field 'sub' must be an object with objects {', '.join(SUBVECTORS)}")
+    used = set()
+    for name in SUBVECTORS:
+        meta, w = sub[name], f"{h} sub.{name}"
+        lever = number(meta, "lever_mm", w, 0.0, 1e9, lo_open=True)
+        mode = meta.get("mode", "absolute")
+        if mode not in ROOT_MODES:
+            raise ValueError(f"{w} field 'mode' must be one of {', '.join(ROOT_MODES)}, got {mode!r}"[:300])
+        number(meta, "scale", w, 0.0, 1e12, lo_open=True)
+        gm, bm = meta.get("gpdm"), meta.get("backmap")
+        if not isinstance(gm, dict) or not isinstance(bm, dict):
+            raise ValueError(f"{w} fields 'gpdm' and 'backmap' must be objects")
+        kind = gm.get("kind", "exact")
+        if kind not in ("exact", "sparse"):
+            raise ValueError(f"{w}.gpdm field 'kind' must be 'exact' or 'sparse', got {kind!r}"[:300])
+        dims = {"q": integer(gm, "q", f"{w}.gpdm", 1, _MAX_Q)}
+        bound = {"q": f"header field sub.{name}.gpdm.q", "F": f"the {name} sub-vector's {{}} features"}
+        for key in ("n_iter", "max_iter", "seed"):
+            integer(gm, key, f"{w}.gpdm", 0, 2**63 - 1)
+        number(gm, "objective", f"{w}.gpdm")
+        number(gm, "kappa", f"{w}.gpdm", 0.0, 1e12)
+        if "noise_floor" in gm:
+            number(gm, "noise_floor", f"{w}.gpdm", 0.0, 1e6)
+        if kind == "sparse":
+            integer(gm, "n_inducing", f"{w}.gpdm", 1, 10**7)
+        number(bm, "width_", f"{w}.backmap", 0.0, 1e12, lo_open=True)
+        number(bm, "epsilon_", f"{w}.backmap", 0.0, 1e12)
+        number(bm, "mse_", f"{w}.backmap", 0.0, 1e12)
+        for key in ("rel_epsilon", "width_scale"):
+            number(bm, key, f"{w}.backmap", 0.0, 1e12)
+        sv = SubVectorModel(name, lever, mode)
+        dims["F"] = sv.raw_features(np.zeros((1, sv.dim))).shape[1]
+        for key, (shape, dkind) in _state_specs(name, kind).items():
+            a = arrays.get(key)
+            aw = f"{where}: array '{key}'"
+            if a is None:
+                raise ValueError(f"{where}: missing array '{key}'")
+            used.add(key)
+            if a.dtype.kind not in (dkind + ("iu" if dkind == "i" else "")):
+                raise ValueError(f"{aw} has dtype {a.dtype}, expected {'float64' if dkind == 'f' else 'int64'}")
+            if a.ndim != len(shape):
+                raise ValueError(f"{aw} has shape {a.shape}, expected {len(shape)} dimensions {shape}")
+            for d, n in zip(shape, a.shape):
+                if isinstance(d, str) and d not in dims:
+                    dims[d], bound[d] = n, f"array '{key}'"
+                want = dims[d] if isinstance(d, str) else d
+                if n != want or n < 1:
+                    by = f" (as {bound[d].format(dims[d])})" if isinstance(d, str) else ""
+                    raise ValueError(f"{aw} has shape {a.shape}, expected {tuple(dims.get(x, x) for x in shape)}{by}")
+            if dkind == "f" and not np.isfinite(a).all():
+                raise ValueError(f"{aw} has non-finite values")
+        g = f"{name}.gpdm."
+        for key in ("beta", "alpha", "w"):
+            if not (arrays[g + key] > 0).all():
+                raise ValueError(f"{where}: array '{g + key}' must be positive")
+        lengths = arrays[g + "lengths"]
+        if (lengths < 1).any() or int(lengths.sum()) != dims["N"]:
+            raise ValueError(f"{where}: array '{g}lengths' must be positive and sum to {dims['N']} frames")
+        for key in (g + "inducing_index", f"{name}.backmap.centre_index"):
+            if key in arrays and key in used and ((arrays[key] < 0) | (arrays[key] >= dims["N"])).any():
+                raise ValueError(f"{where}: array '{key}' must hold frame indices in [0, {dims['N']})")
+        if integer(bm, "n_train", f"{w}.backmap", 1, 10**9) != dims["N"]:
+            raise ValueError(f"{w}.backmap field 'n_train' is {bm['n_train']}, the arrays hold {dims['N']} frames")
+    extra = sorted(set(arrays) - used)
+    if extra:
+        raise ValueError(f"{where}: unexpected array '{extra[0]}' in a GIDRM model")
 
 
 def gait_period(Y, min_frames: int = 10, max_frames: int | None = None) -> int:

@@ -106,7 +106,7 @@ def test_save_load_roundtrip_and_bad_files(synth_model, tmp_path):
         GIDRM.load(motion)
     junk = tmp_path / "junk.npz"
     junk.write_bytes(b"not a zip")
-    with pytest.raises(ValueError, match="not a GIDRM model"):
+    with pytest.raises(ValueError, match="not a readable GIDRM model npz"):
         GIDRM.load(junk)
     with pytest.raises(FileNotFoundError):
         GIDRM.load(tmp_path / "missing.npz")
