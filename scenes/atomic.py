@@ -231,6 +231,9 @@ class DirLock:
         os.close(self._fd)
         self._fd = None
 
+    def __del__(self):  # a writer dropped without closing (e.g. after an exception) frees its output
+        self.release()
+
     def __enter__(self) -> "DirLock":
         return self.acquire()
 

@@ -72,7 +72,7 @@ def _bad_motion(tmp_path, poses):
 
 
 @pytest.mark.parametrize("case,field", [
-    ("short_pose", "(n, 40)"), ("nan_pose", "non-finite value at row 2, DOF 7 (torso.lateral)"),
+    ("short_pose", "expected (T, 40)"), ("nan_pose", "non-finite value at row 2, DOF 7 (torso.lateral)"),
     ("camera_missing_field", "missing field 'K'"), ("unknown_subject", "unknown subject 'S7'"),
     ("unknown_scene", "unknown scene 'moonwalk'"), ("bad_resolution", "--resolution"),
 ])

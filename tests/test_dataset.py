@@ -48,7 +48,7 @@ def test_round_trip_bit_for_bit_lazy_and_eager(tmp_path):
     ref = _write_all(out)
     assert not D.partial_path(out).exists() and not (out / "progress.json").exists()
     lazy = D.open_dataset(out)
-    assert isinstance(lazy.silhouettes, zarr.Array)  # not loaded
+    assert isinstance(lazy.silhouettes, D.CheckedArray)  # not loaded
     assert lazy.n_frames == T and lazy.resolution == (W, H) and lazy.fps == 60.0 and lazy.subject == "S1"
     for name, arr in lazy.arrays.items():
         assert arr.chunks[0] == 8 and tuple(arr.chunks[1:]) == arr.shape[1:]  # chunked by frame ranges
@@ -99,6 +99,7 @@ def test_resume_skips_finished_chunks_and_restarts_on_new_parameters(tmp_path):
     out2 = tmp_path / "ds2"
     w = _writer(out2, key="old")
     w.write_chunk(0, 8, _arrays(rng, 0, 8))
+    del w  # "crash" again (its lock goes with it)
     w3 = _writer(out2, key="new")
     assert not w3.resumed and len(w3.pending()) == 3
     with pytest.raises(RuntimeError, match="chunks still missing"):
@@ -138,7 +139,7 @@ def _write_all_overwrite(out):
         poses.append(arr["poses"])
         w.write_chunk(a, b, arr)
     w.commit()
-    assert not list(out.parent.glob("ds.old-*"))
+    assert not list(out.parent.glob("ds.old-*")) and not list(out.parent.glob(".ds.*"))
     return np.concatenate(poses)
 
 
@@ -162,10 +163,7 @@ def test_validation_names_file_and_field(tmp_path, breakage, field):
         cam_p.write_text(json.dumps(cams))
     elif breakage == "drop_array":
         root = zarr.open_group(out / "data.zarr", mode="r+")
-        parts = root["parts"][:]
         del root["depth"]
-        del root["parts"]
-        root.create_array("parts", data=parts, chunks=(8, 3, H, W))
         # depth gone but parts kept: still valid (optional arrays) -> break poses instead
         meta["frames"] = T
         meta_p.write_text(json.dumps(meta))

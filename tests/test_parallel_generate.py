@@ -68,15 +68,18 @@ def test_interrupted_parallel_run_resumes_with_only_missing_chunks(serial, tmp_p
     assert not out.exists() and tmp.exists()
     done = [tuple(r) for r in json.loads((tmp / "progress.json").read_text())["done"]]
     assert len(done) == 2
-    # mark the recorded chunks: a resumed run must leave them alone
-    sil = zarr.open_group(tmp / "data.zarr", mode="r+")["silhouettes"]
-    for a, b in done:
-        sil[a:b] = True
+    # the recorded chunks' files: a resumed run must leave them alone (same inode, same mtime)
+    def stamps(root):
+        return {(a, b): [(f.stat().st_ino, f.stat().st_mtime_ns)
+                         for f in sorted((root / "data.zarr").glob(f"*/c/{a // 4}/**/*")) if f.is_file()]
+                for a, b in done}
+    before = stamps(tmp)
+    assert all(len(v) == 6 for v in before.values())  # poses, markers3d, markers2d, silhouettes, depth, parts
     assert main(["generate", "--out", str(out), "--workers", "2"] + SMALL) == 0
+    assert stamps(out) == before  # not rendered again
     ds = D.load_dataset(out)
     rendered = np.ones(20, bool)
     for a, b in done:
-        assert ds.silhouettes[a:b].all()  # not rendered again
         rendered[a:b] = False
     assert rendered.sum() == 20 - 8
     np.testing.assert_array_equal(ds.silhouettes[rendered], serial.silhouettes[rendered])

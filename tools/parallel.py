@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import sys
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -217,10 +216,11 @@ def generate_parallel(out, poses: np.ndarray, *, subject: str, cameras: list[Cam
     job = RenderJob.make(subject, cameras, depth, parts)
     ctx = contextlib.nullcontext(client) if client is not None else dask_client(workers, scheduler)
     with ctx as cl:
-        writer = ds_mod.DatasetWriter(out, n_frames=len(poses), cameras=cameras, metadata=metadata, key=key,
-                                      depth=depth, parts=parts, chunk=chunk, overwrite=overwrite)
-        done = writer.n_frames - sum(b - a for a, b in writer.pending())
-        if writer.resumed and done and progress:
-            print(f"resuming {writer.tmp}: {done} of {writer.n_frames} frames already written", file=sys.stderr)
-        fill_parallel(writer, job, poses, cl, progress=progress)
-    return writer.commit()
+        with ds_mod.DatasetWriter(out, n_frames=len(poses), cameras=cameras, metadata=metadata, key=key,
+                                  depth=depth, parts=parts, chunk=chunk, overwrite=overwrite) as writer:
+            if progress:
+                from tools.generation import report_start
+
+                report_start(writer)
+            fill_parallel(writer, job, poses, cl, progress=progress)
+            return writer.commit()

@@ -12,14 +12,21 @@ from pathlib import Path
 
 def demo(args) -> int:
     from tools.cli import main
+    from tools.commands.generate import parse_resolution
+    from tools.generation import generate_dataset
 
     out = Path(args.out)
+    resolution = parse_resolution(args.resolution)
     out.mkdir(parents=True, exist_ok=True)
     q = ["--quiet"] if args.quiet else []
+    if (out / "dataset").exists():
+        print(f"demo: {out / 'dataset'} exists, skipped")
+    else:
+        print(f"demo: generate {args.scene} ({args.subject}, {args.frames} frames, humaneva3) -> {out / 'dataset'}")
+        generate_dataset(out / "dataset", scene=args.scene, subject=args.subject, frames=args.frames, fps=args.fps,
+                         cameras="humaneva3", resolution=resolution, seed=args.seed + 1, progress=not args.quiet,
+                         command_line=f"gidrmbo demo --out {out} (dataset step)")
     steps = [
-        ("dataset", ["generate", "--scene", args.scene, "--subject", args.subject, "--frames", str(args.frames),
-                     "--fps", str(args.fps), "--cameras", "humaneva3", "--resolution", args.resolution,
-                     "--seed", str(args.seed + 1), "--out", str(out / "dataset")]),
         ("model.npz", ["train", "--scene", args.scene, "--subject", args.subject, "--fps", str(args.fps),
                        "--seed", str(args.seed), "--max-iter", str(args.max_iter), "--out", str(out / "model.npz")]),
         ("latent.png", ["plot-latent", str(out / "model.npz"), "--project", args.scene, "--fps", str(args.fps),
