@@ -165,21 +165,22 @@ def replace_dir(tmp, out) -> Path:
     temporary ``.NAME.old-*`` (so a kill at any point leaves either the old or the new folder at
     ``out``, and :func:`clean_stale` can finish the job), then deleted."""
     tmp, out = Path(tmp), Path(out)
-    with contextlib.suppress(FileNotFoundError):
-        (tmp / TEMP_MARKER).unlink()
-    if not out.exists():
+    if out.exists():
+        old = make_temp_dir(out.parent, f".{out.name}.old-")
+        os.replace(out, old / "previous")
         os.replace(tmp, out)
-        return out
-    old = make_temp_dir(out.parent, f".{out.name}.old-")
-    os.replace(out, old / "previous")
-    os.replace(tmp, out)
-    remove_temp(old)
+        remove_temp(old)
+    else:
+        os.replace(tmp, out)
+    with contextlib.suppress(FileNotFoundError):
+        (out / TEMP_MARKER).unlink()
     return out
 
 
 def unexpected_entries(path, expected) -> list[str]:
-    """Names in folder ``path`` that are not in ``expected`` (what the tool itself writes there)."""
-    return sorted(set(os.listdir(path)) - set(expected))
+    """Names in folder ``path`` that are not in ``expected`` (what the tool itself writes there; a
+    marker left by a swap killed just before its last step counts as the tool's own)."""
+    return sorted(set(os.listdir(path)) - set(expected) - {TEMP_MARKER})
 
 
 # --- locks ----------------------------------------------------------------------------------------
@@ -265,11 +266,12 @@ _DAMAGED = (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, NotIm
             KeyError, OverflowError)
 
 
-def load_npz(path, what: str, max_bytes: int = MAX_ARRAY_BYTES) -> tuple[dict, dict]:
+def load_npz(path, what: str, max_bytes: int = MAX_ARRAY_BYTES, require_header: bool = True) -> tuple[dict, dict]:
     """(header, arrays) of an npz written by :func:`save_npz`; ``what`` names the kind of file in
     messages ("motion", "GIDRM model"). Every member's stored dtype, shape and size are checked
     (no Python objects, at most ``max_bytes``, exactly the bytes its header announces) before it is
-    read; a missing, truncated or damaged file raises one line naming the file and the array."""
+    read; a missing, truncated or damaged file raises one line naming the file and the array.
+    ``require_header=False`` accepts an npz without a header (then ``{}``)."""
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such {what} file")
@@ -282,7 +284,7 @@ def load_npz(path, what: str, max_bytes: int = MAX_ARRAY_BYTES) -> tuple[dict, d
     arrays = {}
     with zf:
         names = [i.filename for i in zf.infolist()]
-        if "header.npy" not in names:
+        if "header.npy" not in names and require_header:
             raise ValueError(f"{path}: not a gidrmbo {what} npz (no 'header' array)")
         for info in zf.infolist():
             name = info.filename[:-4] if info.filename.endswith(".npy") else info.filename
@@ -296,6 +298,8 @@ def load_npz(path, what: str, max_bytes: int = MAX_ARRAY_BYTES) -> tuple[dict, d
             except _DAMAGED as e:
                 raise ValueError(f"{where} is damaged ({_why(e)})") from None
             arrays[name] = _parse_npy(raw, where, max_bytes)
+    if "header" not in arrays:
+        return {}, arrays
     header_arr = arrays.pop("header")
     if header_arr.shape != () or header_arr.dtype.kind != "U":
         raise ValueError(f"{path}: array 'header' must be one JSON string, got dtype {header_arr.dtype} "

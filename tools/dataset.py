@@ -533,21 +533,20 @@ def open_dataset(path) -> Dataset:
             for i in range(-(-shape[0] // want_chunks[0])):
                 if not (zpath / chunk_key(name, len(shape), i)).is_file():
                     checked.verify_chunk(i)  # raises: missing
-        if name in _CHECKED_AT_OPEN:
-            for i in range(-(-shape[0] // want_chunks[0])):
-                checked.verify_chunk(i)
+        if name in _CHECKED_AT_OPEN:  # small arrays: every chunk compared and decoded, values finite
+            step = want_chunks[0]
+            for i in range(-(-shape[0] // step)):
+                values = checked[i * step:(i + 1) * step]
+                if not np.isfinite(values).all():
+                    j = int(np.argwhere(~np.isfinite(values))[0][0]) + i * step
+                    raise ValueError(f"{zpath}: array '{name}' has a non-finite value at frame {j}")
         arrays[name] = checked
     return Dataset(path, meta, cameras, arrays)
 
 
 def load_dataset(path) -> Dataset:
-    """Open and read every array into memory; poses and markers must be finite."""
-    ds = open_dataset(path).load()
-    layout.validate_poses(ds.poses, where=f"{ds.path / 'data.zarr'}: array 'poses'")
-    for name in ("markers3d", "markers2d"):
-        if not np.isfinite(ds.arrays[name]).all():
-            raise ValueError(f"{ds.path / 'data.zarr'}: array '{name}' has non-finite values")
-    return ds
+    """Open (every check of :func:`open_dataset`) and read every array into memory."""
+    return open_dataset(path).load()
 
 
 def verify_dataset(path) -> tuple[int, list[str]]:

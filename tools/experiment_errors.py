@@ -687,9 +687,10 @@ def run_metrics(spec: RunSpec) -> dict:
     from scenes import layout
     from scenes.skeleton import Skeleton, markers
 
-    doc = json.loads((Path(spec.path) / "run.json").read_text())
-    with np.load(Path(spec.path) / "estimates.npz", allow_pickle=False) as z:
-        est, truth = z["estimates"], z["truth"]
+    from tools.experiments import read_run
+
+    doc = read_run(spec.path)
+    est, truth = doc["estimates"], doc["truth"]
     err = np.asarray(doc["errors_mm"], dtype=np.float64)[1:]
     from scenes.body import get_body
 

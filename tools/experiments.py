@@ -1,15 +1,13 @@
 """Run trackers on a rendered dataset against its ground truth; write and read run directories.
 
 A run directory holds ``run.json`` (settings, per-frame errors in mm, evaluations, timing, summary)
-and ``estimates.npz`` (estimated and true poses, no pickle). Runs are written atomically
-(``RUN.partial`` then renamed).
+and ``estimates.npz`` (estimated and true poses, no pickle). Runs are written under a lock on
+``RUN`` into a marked temporary ``.RUN.partial-*`` and swapped in (scenes.atomic); the settings
+hold the dataset's absolute path, so a run can be reported from any directory.
 """
 from __future__ import annotations
 
-import json
-import os
-import shutil
-import tempfile
+import sys
 import time
 from pathlib import Path
 
@@ -22,8 +20,8 @@ from estimator.mbo import MBOParams
 from estimator.trackers import (TRACKER_NAMES, AnnealedParticleFilter, GaussianParticleFilter, GIDRMBOTracker,
                                 ParticleFilter, layer_sizes)
 from scenes import body as body_mod
-from scenes import layout
-from scenes.jsonio import read_json
+from scenes import atomic, layout
+from scenes.jsonio import integer, number, read_json
 from scenes.skeleton import Skeleton, markers
 from tools import __version__
 from tools.dataset import open_dataset
@@ -110,33 +108,48 @@ def track(dataset, tracker, start: int, stop: int, skeleton: Skeleton, progress:
     return out
 
 
+RUN_CONTENTS = ("run.json", "estimates.npz")  # what a run directory holds
+RUN_FORMAT = "gidrmbo-run"
+
+
 def write_run(out, result: dict, settings: dict) -> Path:
-    out = Path(out)
-    if out.exists() and not _is_run_dir(out):
-        raise FileExistsError(f"{out}: exists and is not a gidrmbo run directory; choose another --out")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.partial-"))  # ours alone
-    os.chmod(tmp, 0o755)
+    """Write a run directory ``out`` (locked while it is written; an existing run is replaced, any
+    other folder refused)."""
+    with atomic.DirLock(out):
+        return _write_run(Path(out), result, settings)
+
+
+def _write_run(out: Path, result: dict, settings: dict) -> Path:
+    for note in atomic.clean_stale(out):
+        print(f"gidrmbo: {note}", file=sys.stderr)
+    check_run_replaceable(out)
+    tmp = atomic.make_temp_dir(out.parent, f".{out.name}.partial-")
     try:
         _fill_run(tmp, result, settings)
+        return atomic.replace_dir(tmp, out)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        atomic.remove_temp(tmp)
         raise
-    if out.exists():  # an earlier run of the same name: swap it out, then delete it
-        old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old-"))
-        os.replace(out, old / "run")
-        os.replace(tmp, out)
-        shutil.rmtree(old)
-    else:
-        os.replace(tmp, out)
-    return out
+
+
+def check_run_replaceable(out: Path) -> None:
+    """Refuse (FileExistsError) an ``out`` that exists and is not a run directory holding only what
+    gidrmbo writes there."""
+    if not out.exists():
+        return
+    if not _is_run_dir(out):
+        raise FileExistsError(f"{out}: exists and is not a gidrmbo run directory; choose another --out")
+    extra = atomic.unexpected_entries(out, RUN_CONTENTS)
+    if extra:
+        raise FileExistsError(f"{out}: holds files gidrmbo did not write ({', '.join(extra[:3])}); choose another --out")
 
 
 def _fill_run(tmp: Path, result: dict, settings: dict) -> None:
-    np.savez_compressed(tmp / "estimates.npz", estimates=result["estimates"], truth=result["truth"])
+    atomic.save_npz(tmp / "estimates.npz", {"format": "gidrmbo-run-estimates"},
+                    {"estimates": result["estimates"], "truth": result["truth"]})
     err = result["errors_mm"]
     frames = len(err) - 1
-    doc = {"format": "gidrmbo-run", "version": 1, "software_version": __version__,
+    doc = {"format": RUN_FORMAT, "version": 1, "software_version": __version__,
            "layout_version": layout.LAYOUT_VERSION, "settings": settings,
            "summary": metrics.summary(err[1:]) if frames else metrics.summary(err),
            "errors_mm": [float(e) for e in err], "evaluations": [int(e) for e in result["evaluations"]],
@@ -148,24 +161,66 @@ def _fill_run(tmp: Path, result: dict, settings: dict) -> None:
         doc["evaluations_per_frame_with_starts"] = float(np.sum(result["evaluations"]) / max(frames, 1))
     if "activities" in result:  # the activity the tracker believes in, per frame
         doc["activities"] = result["activities"]
-    (tmp / "run.json").write_text(json.dumps(doc, indent=2))
+    atomic.write_json(tmp / "run.json", doc)
 
 
 def _is_run_dir(path: Path) -> bool:
     try:
-        return json.loads((path / "run.json").read_text()).get("format") == "gidrmbo-run"
+        return read_json(path / "run.json", "missing").get("format") == RUN_FORMAT
     except (OSError, ValueError, AttributeError):
         return False
 
 
 def read_run(path) -> dict:
+    """A run directory's run.json with its arrays ``estimates`` and ``truth`` (T, 40) and ``path``;
+    every field is checked (one ValueError naming the file and the field)."""
+    from scenes.motion import check_poses
+
     path = Path(path)
+    if not path.is_dir():
+        raise FileNotFoundError(f"{path}: no such run directory")
     f = path / "run.json"
     doc = read_json(f, "missing (not a gidrmbo run directory)")
-    if doc.get("format") != "gidrmbo-run":
-        raise ValueError(f"{f}: field 'format' must be 'gidrmbo-run'")
-    with np.load(path / "estimates.npz", allow_pickle=False) as z:
-        doc["estimates"], doc["truth"] = z["estimates"], z["truth"]
+    if not isinstance(doc, dict):
+        raise ValueError(f"{f}: expected a JSON object")
+    if doc.get("format") != RUN_FORMAT:
+        raise ValueError(f"{f}: field 'format' must be {RUN_FORMAT!r}")
+    integer(doc, "version", str(f), 1, 1)
+    s = doc.get("settings")
+    if not isinstance(s, dict):
+        raise ValueError(f"{f}: field 'settings' must be an object")
+    for key in ("dataset", "tracker", "backend"):
+        if not isinstance(s.get(key), str) or not s[key]:
+            raise ValueError(f"{f}: field 'settings.{key}' must be a non-empty string")
+    win = s.get("frames")
+    if not (isinstance(win, list) and len(win) == 2 and all(isinstance(v, int) and not isinstance(v, bool)
+                                                            for v in win) and 0 <= win[0] < win[1]):
+        raise ValueError(f"{f}: field 'settings.frames' must be [start, stop] frame numbers, 0 <= start < stop")
+    n = win[1] - win[0]
+    for key, kind in (("errors_mm", float), ("evaluations", int)):
+        v = doc.get(key)
+        if not isinstance(v, list) or len(v) != n:
+            raise ValueError(f"{f}: field '{key}' must be a list of {n} numbers (one per frame of settings.frames)")
+        for i, e in enumerate(v):
+            ok = isinstance(e, (int, float)) and not isinstance(e, bool) and np.isfinite(e) and e >= 0
+            if not ok or (kind is int and not isinstance(e, int)):
+                raise ValueError(f"{f}: field '{key}' entry {i} must be a finite number >= 0, got {e!r}"[:200])
+    summary = doc.get("summary")
+    if not isinstance(summary, dict):
+        raise ValueError(f"{f}: field 'summary' must be an object")
+    for key in ("mean_mm", "std_mm", "max_mm"):
+        number(summary, key, f"{f}: summary", 0.0)
+    for key in ("evaluations_per_frame", "seconds", "seconds_per_frame"):
+        number(doc, key, str(f), 0.0)
+    header, arrays = atomic.load_npz(path / "estimates.npz", "run estimates", max_bytes=n * 40 * 8,
+                                     require_header=False)  # runs before 0.x had none
+    for key in ("estimates", "truth"):
+        if key not in arrays:
+            raise ValueError(f"{path / 'estimates.npz'}: missing array '{key}'")
+        doc[key] = check_poses(arrays[key], f"{path / 'estimates.npz'}: array '{key}'", max_frames=n)
+        if len(doc[key]) != n:
+            raise ValueError(f"{path / 'estimates.npz'}: array '{key}' has {len(doc[key])} frames, settings.frames "
+                             f"says {n}")
     doc["path"] = str(path)
     return doc
 
@@ -181,10 +236,17 @@ def run_estimation(dataset_dir, out, tracker: str = "gidrmbo", model_path=None, 
     paper's setting). ``init='auto'`` starts GIDRMBO from the first frame's silhouettes alone and lets it
     start again by itself when it loses the body (``restart``; :mod:`estimator.initialise`).
     """
+    out = Path(out)
+    with atomic.DirLock(out):  # held from the first check to the last file: a second writer is refused
+        check_run_replaceable(out)  # before any work, not after
+        return _estimate(dataset_dir, out, tracker, model_path, frames, resolution, backend, subject, coarse,
+                         budget, seed, progress, paper_search, init, restart)
+
+
+def _estimate(dataset_dir, out, tracker, model_path, frames, resolution, backend, subject, coarse, budget, seed,
+              progress, paper_search, init, restart) -> Path:
     from render.scorer import Scorer
 
-    if Path(out).exists() and not _is_run_dir(Path(out)):  # before any work, not after
-        raise FileExistsError(f"{out}: exists and is not a gidrmbo run directory; choose another --out")
     if init not in INIT_MODES:
         raise ValueError(f"--init: expected one of {', '.join(INIT_MODES)}, got {init!r}")
     if init == "auto" and tracker != "gidrmbo":
@@ -208,8 +270,9 @@ def run_estimation(dataset_dir, out, tracker: str = "gidrmbo", model_path=None, 
             trk = SelfStartingTracker(trk, restart=restart, seed=seed)
         result = track(ds, trk, start, stop, body.skeleton, progress=progress, init=init)
         backend_name = scorer.backend_name
-    settings = {"dataset": str(dataset_dir), "tracker": tracker, "model": str(model_path) if model_path else None,
+    settings = {"dataset": str(Path(dataset_dir).resolve()), "tracker": tracker,
+                "model": str(Path(model_path).resolve()) if model_path else None,
                 "frames": [start, stop], "resolution": list(resolution), "backend": backend_name,
                 "scorer_body": body.name, "seed": seed, "budget": budget, "paper_search": bool(paper_search),
                 "init": init, "restart": bool(restart and init == "auto")}
-    return write_run(out, result, settings)
+    return _write_run(out, result, settings)

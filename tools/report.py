@@ -6,14 +6,16 @@ blue = model only (B).
 """
 from __future__ import annotations
 
+import fnmatch
 import html
-import json
-import os
 from pathlib import Path
 
 import numpy as np
 
+from scenes import atomic
 from tools.experiments import read_run
+
+REPORT_FILES = ("report.md", "report.html", "summary.json", "errors.png", "overlay_*.png", "tracking_*.mp4")
 
 
 def error_curves(runs: list[dict], path) -> None:
@@ -39,10 +41,8 @@ def error_curves(runs: list[dict], path) -> None:
 
 
 def _save_fig(fig, path) -> None:
-    path = Path(path)
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    fig.savefig(tmp)
-    os.replace(tmp, path)
+    with atomic.atomic_file(path, suffix=Path(path).suffix) as tmp:
+        fig.savefig(tmp)
 
 
 def run_label(r: dict) -> str:
@@ -99,10 +99,8 @@ def overlays(run: dict, path, n_frames: int = 6, width: int = 320) -> None:
     T = len(run["estimates"])
     picks = np.unique(np.linspace(0, T - 1, min(n_frames, T)).round().astype(int))
     img = Image.fromarray(np.concatenate(overlay_rows(run, picks, width), axis=0))
-    path = Path(path)
-    tmp = path.with_name(path.stem + ".tmp.png")
-    img.save(tmp)
-    os.replace(tmp, path)
+    with atomic.atomic_file(path, suffix=".png") as tmp:
+        img.save(tmp)
 
 
 def overlay_video(run: dict, path, width: int = 320, fps: float | None = None) -> None:
@@ -113,18 +111,13 @@ def overlay_video(run: dict, path, width: int = 320, fps: float | None = None) -
     from tools.dataset import open_dataset
 
     fps = fps or open_dataset(run["settings"]["dataset"]).fps
-    path = Path(path)
-    tmp = path.with_name(path.stem + ".tmp.mp4")
-    try:
+    with atomic.atomic_file(path, suffix=".mp4") as tmp:
         with imageio.get_writer(tmp, fps=fps, codec="libx264", macro_block_size=1, format="FFMPEG") as f:
             for start in range(0, len(run["estimates"]), 64):  # bounded memory for long runs
                 idx = np.arange(start, min(start + 64, len(run["estimates"])))
                 for row in overlay_rows(run, idx, width):
                     h, w = row.shape[:2]
                     f.append_data(np.pad(row, ((0, h % 2), (0, w % 2), (0, 0))))
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def summary_table(runs: list[dict]) -> tuple[str, str]:
@@ -142,12 +135,53 @@ def summary_table(runs: list[dict]) -> tuple[str, str]:
     return md, f"<table><tr>{th}</tr>{tr}</table>"
 
 
+def check_report_replaceable(out: Path) -> None:
+    """Refuse (FileExistsError) an existing ``out`` unless it is empty or a report folder written by
+    :func:`write_report` (its summary.json and nothing but report files)."""
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise FileExistsError(f"{out}: exists and is not a folder; choose another --out")
+    names = sorted(p.name for p in out.iterdir())
+    if not names:
+        return
+    if "summary.json" not in names:
+        raise FileExistsError(f"{out}: exists and is not a gidrmbo report folder (no summary.json); "
+                              f"choose another --out")
+    extra = [n for n in names if n != atomic.TEMP_MARKER and not any(fnmatch.fnmatch(n, pat) for pat in REPORT_FILES)]
+    if extra:
+        raise FileExistsError(f"{out}: holds files gidrmbo report did not write ({', '.join(extra[:3])}); "
+                              f"choose another --out")
+
+
 def write_report(run_dirs: list, out, overlay_frames: int = 6, video: bool = False) -> Path:
     """Error curves, overlays of each run and a summary (report.md, report.html) into ``out``;
-    with ``video`` also one tracking MP4 per run."""
+    with ``video`` also one tracking MP4 per run. Every run and its dataset are read and checked
+    first; the report is written into a marked temporary folder and swapped in for ``out`` (which
+    may only be empty or an earlier report)."""
+    from tools.dataset import open_dataset
+
     runs = [read_run(p) for p in run_dirs]
+    for r in runs:
+        ds = open_dataset(r["settings"]["dataset"])
+        if r["settings"]["frames"][1] > ds.n_frames:
+            raise ValueError(f"{Path(r['path']) / 'run.json'}: field 'settings.frames' {r['settings']['frames']} is "
+                             f"outside the {ds.n_frames} frames of {ds.path}")
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    with atomic.DirLock(out):
+        check_report_replaceable(out)
+        tmp = atomic.make_temp_dir(out.parent, f".{out.name}.partial-")
+        try:
+            _fill_report(runs, tmp, overlay_frames, video)
+            if out.exists() and not any(out.iterdir()):
+                out.rmdir()  # an empty folder: nothing of the user's is lost
+            return atomic.replace_dir(tmp, out)
+        except BaseException:
+            atomic.remove_temp(tmp)
+            raise
+
+
+def _fill_report(runs: list[dict], out: Path, overlay_frames: int, video: bool) -> None:
     error_curves(runs, out / "errors.png")
     imgs = ["errors.png"]
     for r in runs:
@@ -166,13 +200,7 @@ def write_report(run_dirs: list, out, overlay_frames: int = 6, video: bool = Fal
             "".join(f"<p><img src='{i}' style='max-width:100%'></p>" for i in imgs) +
             "".join(f"<p>{html.escape(v)}<br><video src='{v}' controls loop style='max-width:100%'></video></p>"
                     for v in videos))
-    for name, text in (("report.md", md), ("report.html", page)):
-        tmp = out / (name + ".tmp")
-        tmp.write_text(text)
-        os.replace(tmp, out / name)
-    tmp = out / "summary.json.tmp"
-    tmp.write_text(json.dumps([{"run": r["path"], "settings": r["settings"], **r["summary"],
-                                                   "evaluations_per_frame": r["evaluations_per_frame"]}
-                                                  for r in runs], indent=2))
-    os.replace(tmp, out / "summary.json")
-    return out
+    atomic.write_text(out / "report.md", md)
+    atomic.write_text(out / "report.html", page)
+    atomic.write_json(out / "summary.json", [{"run": r["path"], "settings": r["settings"], **r["summary"],
+                                              "evaluations_per_frame": r["evaluations_per_frame"]} for r in runs])
