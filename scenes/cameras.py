@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from scenes import atomic
 from scenes.jsonio import read_json
 
 
@@ -138,52 +139,63 @@ def get_rig(name: str, width: int = 640, height: int = 480) -> list[Camera]:
 
 
 # --- JSON -----------------------------------------------------------------------------------------
-def _field(d: dict, key: str, where: str, shape: tuple | None = None, kind=float):
+MAX_CAMERAS = 64  # cameras in one file
+MAX_SIDE_PX = 65536  # image width / height (px)
+MAX_FOCAL_PX = 1e7  # |entries of K| (px)
+MAX_DISTANCE_MM = 1e7  # |t|: 10 km
+
+
+def _field(d: dict, key: str, where: str, shape: tuple, bound: float, unit: str):
     if key not in d:
         raise ValueError(f"{where}: missing field '{key}'")
-    v = d[key]
-    if shape is None:
-        try:
-            return kind(v)
-        except (TypeError, ValueError):
-            raise ValueError(f"{where}: field '{key}' must be a {kind.__name__}, got {v!r}") from None
     try:
-        arr = np.asarray(v, dtype=np.float64)
-    except (TypeError, ValueError):
+        arr = np.asarray(d[key], dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
         raise ValueError(f"{where}: field '{key}' must be a numeric array of shape {shape}") from None
     if arr.shape != shape or not np.isfinite(arr).all():
         raise ValueError(f"{where}: field '{key}' must be a finite array of shape {shape}, got shape {arr.shape}")
+    if np.abs(arr).max() > bound:
+        raise ValueError(f"{where}: field '{key}' has an entry beyond +-{bound:g} {unit}")
     return arr
 
 
+def _side(d: dict, key: str, where: str) -> int:
+    if key not in d:
+        raise ValueError(f"{where}: missing field '{key}'")
+    v = d[key]
+    ok = not isinstance(v, bool) and (isinstance(v, int) or (isinstance(v, float) and math.isfinite(v) and v == int(v)))
+    if not ok or not 0 < v <= MAX_SIDE_PX:
+        text = repr(v) if not isinstance(v, int) or abs(v) < 10**30 else f"an integer of {len(str(abs(v)))} digits"
+        raise ValueError(f"{where}: field '{key}' must be an integer in 1..{MAX_SIDE_PX} (px), got {text[:60]}")
+    return int(v)
+
+
 def camera_from_dict(d: dict, where: str = "camera") -> Camera:
+    """A camera from its JSON object; every field checked (one ValueError naming ``where`` and the
+    field): width and height integers in 1..MAX_SIDE_PX, K upper triangular with fx, fy > 0 and
+    entries within MAX_FOCAL_PX, R a rotation, t within MAX_DISTANCE_MM, dist at most 14 finite numbers."""
     if not isinstance(d, dict):
         raise ValueError(f"{where}: expected an object with name, width, height, K, R, t")
-    name = str(d.get("name", where))
-    for key in ("width", "height"):
-        if key not in d:
-            raise ValueError(f"{where}: missing field '{key}'")
-        v = d[key]
-        if (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v != int(v)
-                or not 0 < v <= 65536):
-            raise ValueError(f"{where}: field '{key}' must be an integer in 1..65536 (px), got {v!r}")
-    width, height = int(d["width"]), int(d["height"])
-    K = _field(d, "K", where, (3, 3))
+    name = d.get("name", where)
+    if not isinstance(name, str) or len(name) > 200:
+        raise ValueError(f"{where}: field 'name' must be a string of at most 200 characters")
+    width, height = _side(d, "width", where), _side(d, "height", where)
+    K = _field(d, "K", where, (3, 3), MAX_FOCAL_PX, "px")
     if K[0, 0] <= 0 or K[1, 1] <= 0 or K[2, 2] != 1 or np.any(K[1:, 0] != 0) or K[2, 1] != 0:
         raise ValueError(f"{where}: field 'K' must be upper triangular with fx, fy > 0 and K[2][2] = 1")
-    R = _field(d, "R", where, (3, 3))
+    R = _field(d, "R", where, (3, 3), 1.0 + 1e-6, "")
     if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
         raise ValueError(f"{where}: field 'R' must be a rotation matrix (orthonormal, det +1)")
-    t = _field(d, "t", where, (3,))
+    t = _field(d, "t", where, (3,), MAX_DISTANCE_MM, "mm")
     dist = np.zeros(5)
     if "dist" in d:
         try:
             dist = np.asarray(d["dist"], dtype=np.float64).reshape(-1)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             dist = None
-        if dist is None or dist.size > 14 or not np.isfinite(dist).all():
+        if dist is None or dist.size > 14 or not np.isfinite(dist).all() or np.abs(dist).max(initial=0) > 1e6:
             raise ValueError(f"{where}: field 'dist' must be a list of at most 14 finite OpenCV distortion "
-                             f"coefficients, got {d['dist']!r}")
+                             f"coefficients (|k| <= 1e6), got {str(d['dist'])[:60]}")
     return Camera(name, K, R, t, width, height, dist)
 
 
@@ -194,16 +206,13 @@ def cameras_to_json(cameras: list[Camera]) -> str:
 
 
 def save_cameras(cameras: list[Camera], path) -> None:
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(cameras_to_json(cameras))
-    os.replace(tmp, path)
+    atomic.write_text(path, cameras_to_json(cameras))
 
 
 def load_cameras(path) -> list[Camera]:
     path = Path(path)
     data = read_json(path, "no such camera file")
     items = data.get("cameras") if isinstance(data, dict) else data
-    if not isinstance(items, list) or not items:
-        raise ValueError(f"{path}: field 'cameras' must be a non-empty list of camera objects")
+    if not isinstance(items, list) or not 0 < len(items) <= MAX_CAMERAS:
+        raise ValueError(f"{path}: field 'cameras' must be a list of 1..{MAX_CAMERAS} camera objects")
     return [camera_from_dict(c, f"{path}: cameras[{i}]") for i, c in enumerate(items)]

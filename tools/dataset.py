@@ -48,8 +48,7 @@ FORMAT = "gidrmbo-dataset"
 FORMAT_VERSION = 2  # 2: checksums.json, every chunk stored (also the empty ones)
 _MARKERS = len(layout.MARKERS)
 CONTENTS = ("data.zarr", "metadata.json", "cameras.json", "checksums.json")  # what a dataset folder holds
-MAX_CAMERAS = 64
-MAX_SIDE_PX = 8192
+MAX_SIDE_PX = 8192  # rendered image width / height
 
 
 def partial_path(out) -> Path:
@@ -487,8 +486,6 @@ def open_dataset(path) -> Dataset:
     meta = _read_meta(path)
     res = meta["resolution"]
     cameras = load_cameras(path / "cameras.json")
-    if len(cameras) > MAX_CAMERAS:
-        raise ValueError(f"{path / 'cameras.json'}: field 'cameras' has {len(cameras)} cameras, more than {MAX_CAMERAS}")
     for i, c in enumerate(cameras):
         if c.resolution != tuple(res):
             raise ValueError(f"{path / 'cameras.json'}: cameras[{i}] is {c.width}x{c.height}, metadata says "
