@@ -494,6 +494,8 @@ def open_dataset(path) -> Dataset:
     zpath = path / "data.zarr"
     if not (zpath / "zarr.json").is_file():
         raise FileNotFoundError(f"{zpath}: missing Zarr store")
+    if checksums is not None and checksums.get("zarr.json") != atomic.sha256_file(zpath / "zarr.json"):
+        raise ValueError(f"{zpath / 'zarr.json'}: the Zarr group's metadata does not match its checksum (changed)")
     names = set()
     for p in sorted(zpath.glob("*/zarr.json")):
         read_json(p, "missing")  # bounded, one line if damaged
@@ -515,7 +517,8 @@ def open_dataset(path) -> Dataset:
         except (ValueError, TypeError, KeyError, AttributeError, NotImplementedError, RuntimeError) as e:
             raise ValueError(f"{apath}: array '{name}' metadata is not readable ({type(e).__name__})") from None
         if a_shape != shape:
-            raise ValueError(f"{zpath}: array '{name}' has shape {a_shape}, expected {shape}")
+            raise ValueError(f"{zpath}: array '{name}' has shape {a_shape}, expected {shape} (from metadata fields "
+                             f"'frames' {meta['frames']}, 'resolution' {res} and {len(cameras)} cameras)")
         if a_dtype != dtype:
             raise ValueError(f"{zpath}: array '{name}' has dtype {a_dtype}, expected {dtype}")
         want_chunks = (min(chunk, shape[0]),) + shape[1:]

@@ -163,10 +163,17 @@ def write_report(run_dirs: list, out, overlay_frames: int = 6, video: bool = Fal
 
     runs = [read_run(p) for p in run_dirs]
     for r in runs:
-        ds = open_dataset(r["settings"]["dataset"])
-        if r["settings"]["frames"][1] > ds.n_frames:
-            raise ValueError(f"{Path(r['path']) / 'run.json'}: field 'settings.frames' {r['settings']['frames']} is "
+        try:
+            ds = open_dataset(r["settings"]["dataset"])
+        except (ValueError, FileNotFoundError) as e:
+            raise ValueError(f"{Path(r['path']) / 'run.json'}: field 'settings.dataset': {e}") from None
+        a, b = r["settings"]["frames"]
+        if b > ds.n_frames:
+            raise ValueError(f"{Path(r['path']) / 'run.json'}: field 'settings.frames' {[a, b]} is "
                              f"outside the {ds.n_frames} frames of {ds.path}")
+        if not np.array_equal(np.asarray(ds.poses[a:b]), r["truth"]):
+            raise ValueError(f"{Path(r['path']) / 'run.json'}: field 'settings.frames' {[a, b]}: the run's truth "
+                             f"is not frames {a}:{b} of {ds.path} (another dataset, or one written again)")
     out = Path(out)
     with atomic.DirLock(out):
         check_report_replaceable(out)
