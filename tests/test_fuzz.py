@@ -82,3 +82,17 @@ def test_run_family_counts_every_case_and_removes_its_files(tmp_path):
     assert table["motion-npz"]["total"] == 10
     assert sum(table["motion-npz"][o] for o in fuzz.OUTCOMES) == 10
     assert sorted(p.name for p in tmp_path.iterdir()) == ["seed_motion.npz"]
+
+
+@pytest.fixture(scope="module")
+def fuzz_workdir(tmp_path_factory):
+    """One workdir for the families, so the dataset seed is rendered once (the run family reuses it)."""
+    return tmp_path_factory.mktemp("fuzz")
+
+
+@pytest.mark.parametrize("family", ["motion-npz", "model-npz", "camera-json", "dataset", "run"])
+def test_every_malformed_input_is_one_clean_line(family, fuzz_workdir):
+    """A small sample of each family (the full figure: python -m tools.fuzz --n 1000)."""
+    results = fuzz.run_family(fuzz.families()[family], 25, seed=2, workdir=fuzz_workdir)
+    bad = [(r.outcome, r.label, r.message) for r in results if r.outcome != "clean"]
+    assert bad == []
