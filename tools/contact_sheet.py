@@ -7,13 +7,12 @@ camera image scaled by ``scale`` (so the sheet is ``rows * round(H * scale)`` by
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from scenes import layout
+from scenes import atomic, layout
 
 _M = {n: i for i, n in enumerate(layout.MARKERS)}
 BONES: tuple[tuple[str, str], ...] = (
@@ -108,10 +107,8 @@ def contact_sheet(ds, frames: list[int], scale: float = 1.0) -> np.ndarray:
 def write_image(path, img: np.ndarray) -> None:
     import imageio.v3 as iio
 
-    path = Path(path)
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    iio.imwrite(tmp, img)
-    os.replace(tmp, path)
+    with atomic.atomic_file(path, suffix=Path(path).suffix) as tmp:
+        iio.imwrite(tmp, img)
 
 
 def write_video(path, ds, frames: list[int], scale: float = 1.0, fps: float | None = None) -> None:
@@ -120,18 +117,17 @@ def write_video(path, ds, frames: list[int], scale: float = 1.0, fps: float | No
 
     path = Path(path)
     fps = fps or ds.fps
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    if path.suffix.lower() == ".gif":
-        writer = iio2.get_writer(tmp, mode="I", duration=1000.0 / fps, loop=0)
-    else:
-        writer = iio2.get_writer(tmp, fps=fps, codec="libx264", quality=7, macro_block_size=1,
-                                 ffmpeg_params=["-pix_fmt", "yuv420p"])
-    try:
-        for t in frames:
-            img = frame_row(ds, t, scale)
-            if path.suffix.lower() != ".gif":  # yuv420p needs even sizes
-                img = np.pad(img, ((0, img.shape[0] % 2), (0, img.shape[1] % 2), (0, 0)))
-            writer.append_data(img)
-    finally:
-        writer.close()
-    os.replace(tmp, path)
+    with atomic.atomic_file(path, suffix=path.suffix) as tmp:
+        if path.suffix.lower() == ".gif":
+            writer = iio2.get_writer(tmp, mode="I", duration=1000.0 / fps, loop=0)
+        else:
+            writer = iio2.get_writer(tmp, fps=fps, codec="libx264", quality=7, macro_block_size=1,
+                                     ffmpeg_params=["-pix_fmt", "yuv420p"])
+        try:
+            for t in frames:
+                img = frame_row(ds, t, scale)
+                if path.suffix.lower() != ".gif":  # yuv420p needs even sizes
+                    img = np.pad(img, ((0, img.shape[0] % 2), (0, img.shape[1] % 2), (0, 0)))
+                writer.append_data(img)
+        finally:
+            writer.close()

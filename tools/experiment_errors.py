@@ -30,13 +30,14 @@ import hashlib
 import html
 import inspect
 import json
-import os
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from scenes import atomic
 
 TRIALS = ("walk-1", "walk-2", "walk-3", "jog-1", "jog-2")
 BODIES = ("S1", "S2", "S3", "MH")
@@ -328,17 +329,11 @@ def train_model(kind: str, fps: float, seed: int = 0, **opts):
 
 
 def _sha256(path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+    return atomic.sha256_file(path)
 
 
 def _atomic_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    atomic.write_text(path, text)
 
 
 def model_name(kind: str, opts: dict) -> str:
@@ -818,9 +813,8 @@ def _plt():
 
 
 def _save(fig, path: Path) -> None:
-    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
-    fig.savefig(tmp)
-    os.replace(tmp, path)
+    with atomic.atomic_file(path, suffix=path.suffix) as tmp:
+        fig.savefig(tmp)
 
 
 def plot_trial_curves(agg: dict, trial: str, trackers: list[str], path: Path) -> None:
@@ -947,9 +941,8 @@ def worst_overlays(rows: list[dict], trackers: list[str], path: Path, width: int
         W = max(i.shape[1] for i in images)
         img = np.concatenate([np.pad(i, ((0, 0), (0, W - i.shape[1]), (0, 0)), constant_values=255)
                               for i in images], axis=0)
-        tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}.png")
-        Image.fromarray(img).save(tmp)
-        os.replace(tmp, path)
+        with atomic.atomic_file(path, suffix=".png") as tmp:
+            Image.fromarray(img).save(tmp)
     return labels
 
 

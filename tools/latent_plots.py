@@ -5,13 +5,14 @@ back-mapping g as hollow green circles.
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+
+from scenes import atomic  # noqa: E402
 
 
 def _ring(ax, X, lengths):
@@ -49,8 +50,7 @@ def plot_latent(model, out, project=None, title: str | None = None, dpi: int = 1
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    tmp = out.with_name(out.name + ".tmp.png")
-    fig.savefig(tmp, dpi=dpi)
+    with atomic.atomic_file(out, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=dpi)
     plt.close(fig)
-    os.replace(tmp, out)
     return out
