@@ -40,7 +40,7 @@ _META_BAD = {
 
 
 def _metadata(rng, text: str) -> tuple[str, str, str | None]:
-    k = int(rng.integers(0, 4))
+    k = int(rng.integers(0, 3))
     if k == 0:
         key = sorted(_META_BAD)[int(rng.integers(len(_META_BAD)))]
         v = _META_BAD[key][int(rng.integers(len(_META_BAD[key])))]
@@ -50,11 +50,7 @@ def _metadata(rng, text: str) -> tuple[str, str, str | None]:
         d = json.loads(text)
         del d[key]
         return f"metadata without {key}", json.dumps(d), key
-    if k == 2:
-        cut = int(rng.integers(0, len(text)))
-        return f"metadata.json truncated to {cut}", text[:cut], "metadata.json"
-    depth = int(rng.integers(100, 50000))
-    return f"metadata.json nested {depth} deep", mutate.deep_json(depth, rng), "metadata.json"
+    return mutate.damaged_json(rng, text, "metadata.json")
 
 
 def _chunk_files(ds: Path) -> list[Path]:

@@ -105,3 +105,18 @@ def json_replace(text: str, key: str, value_json: str) -> str:
     marker = "\u0000MARK\u0000"
     obj[key] = marker
     return json.dumps(obj).replace(json.dumps(marker), value_json)
+
+
+def pick(rng: np.random.Generator, items):
+    """One of ``items``, uniformly."""
+    items = list(items)
+    return items[int(rng.integers(len(items)))]
+
+
+def damaged_json(rng: np.random.Generator, text: str, name: str) -> tuple[str, str, str]:
+    """(label, text, field ``name``) of JSON file ``name`` cut short or replaced by deep nesting."""
+    if rng.random() < 0.5:
+        cut = int(rng.integers(0, len(text)))
+        return f"{name} truncated to {cut}", text[:cut], name
+    depth = int(rng.integers(100, 50000))
+    return f"{name} nested {depth} deep", deep_json(depth, rng), name

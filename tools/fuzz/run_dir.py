@@ -59,7 +59,7 @@ def _set(text: str, path: list, value_json: str) -> str:
 
 
 def _run_json(rng, text: str) -> tuple[str, str, str | None]:
-    k = int(rng.integers(0, 6))
+    k = int(rng.integers(0, 5))
     if k == 0:
         key = sorted(_BAD)[int(rng.integers(len(_BAD)))]
         v = _BAD[key][int(rng.integers(len(_BAD[key])))]
@@ -77,11 +77,7 @@ def _run_json(rng, text: str) -> tuple[str, str, str | None]:
         key = ["format", "settings", "errors_mm", "evaluations", "summary", "seconds"][int(rng.integers(6))]
         del doc[key]
         return f"no field {key}", json.dumps(doc), key
-    if k == 4:
-        cut = int(rng.integers(0, len(text)))
-        return f"run.json truncated to {cut}", text[:cut], "run.json"
-    depth = int(rng.integers(100, 50000))
-    return f"run.json nested {depth} deep", mutate.deep_json(depth, rng), "run.json"
+    return mutate.damaged_json(rng, text, "run.json")
 
 
 def _estimates(rng, est: np.ndarray, truth: np.ndarray, path: Path) -> tuple[str, str | None]:
