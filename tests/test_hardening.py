@@ -265,7 +265,7 @@ def test_camera_files_with_huge_numbers_are_refused(tmp_path, edit, field):
 def test_deeply_nested_json_is_one_line(tmp_path):
     p = tmp_path / "cams.json"
     p.write_text("[" * 100000 + "]" * 100000)
-    with pytest.raises(ValueError, match="nested more than"):
+    with pytest.raises(ValueError, match="nested too deeply"):
         load_cameras(p)
 
 

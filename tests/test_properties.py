@@ -115,7 +115,7 @@ def test_parse_json_returns_or_raises_one_value_error(value, depth):
     try:
         got = parse_json(text, "x.json")
     except ValueError as e:
-        assert str(e) == f"x.json: JSON nested more than {MAX_DEPTH} levels deep" and _depth(text) > MAX_DEPTH
+        assert str(e) == "x.json: not valid JSON (arrays or objects nested too deeply)" and _depth(text) > MAX_DEPTH
         return
     assert json.dumps(got) == text and _depth(text) <= MAX_DEPTH
 
