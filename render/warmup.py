@@ -6,7 +6,7 @@ running the real code path on a small problem -- host forward kinematics (serial
 variants) and the ``cpu`` backend's counting (one thread and the parallel blocks) and rendering
 kernels -- so numba writes its cache (``cache=True``: ``__pycache__`` next to the sources, or
 numba's user cache where those are read-only). Then ``auto``'s per-machine measurement is taken
-and cached (:mod:`render.backends.auto`), unless ``--no-auto``.
+and cached (:mod:`render.backends.auto`), unless ``--no-auto``; ``--refresh-auto`` measures again.
 """
 from __future__ import annotations
 
@@ -35,18 +35,21 @@ def compile_kernels() -> float:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m render.warmup", description=__doc__.splitlines()[0])
     p.add_argument("--no-auto", action="store_true", help="do not measure and cache the auto backend choice")
+    p.add_argument("--refresh-auto", action="store_true",
+                   help="measure the auto backend choice again even when this machine's cached one is current")
     args = p.parse_args(argv)
     print(f"compiled the scorer's kernels in {compile_kernels():.1f} s")
     if not args.no_auto:
         from render.backends.auto import cache_path, choose
 
         try:
-            c = choose()
+            c = choose(refresh=args.refresh_auto)
         except RuntimeError as exc:
             print(f"auto backend: not measured ({exc})", file=sys.stderr)
             return 0
         rates = ", ".join(f"{k} {v:,.0f} hyp/s" for k, v in c["rates"].items())
-        print(f"auto backend on this machine: {c['backend']} ({rates}; cached in {cache_path()})")
+        how = "cached earlier" if c["cached"] else "measured now"
+        print(f"auto backend on this machine: {c['backend']} ({rates}, {how}; in {cache_path()})")
     return 0
 
 
