@@ -291,7 +291,10 @@ def test_bench_scorer_reports_rates_and_ratios():
         st = res["stages"][b]
         assert set(st["share"]) == {"fk", "upload", "draw", "reduce", "readback"} and st["hypotheses"] == 32
         assert sum(st["share"].values()) == pytest.approx(1.0)
-    assert res["device"]["renderer"] and "device:" in format_scorer(res)
+    text = format_scorer(res)
+    assert res["device"]["renderer"] and "device:" in text
+    best = max(res["sweep_batch"]["gl"], key=res["sweep_batch"]["gl"].get)
+    assert f"gl {res['sweep_batch']['gl'][best]:,.0f} hyp/s at batch {best}" in text  # the peak line
     assert res["triangles"] == get_body("S1", coarse=True).n_triangles
     assert "hyp/s" in format_scorer(res)
 

@@ -206,6 +206,10 @@ def format_scorer(res: dict) -> str:
             lines.append(f"{'':<12}" + "".join(f"{c:>11}" for c in cols))
             for b, row in res[key].items():
                 lines.append(f"{b:<12}" + "".join(f"{row[c]:>11,.0f}" if c in row else f"{'-':>11}" for c in cols))
+    peaks = [(b, max(row, key=row.get)) for b, row in res["sweep_batch"].items() if row]
+    if peaks:
+        lines.append("peak: " + ", ".join(f"{b} {res['sweep_batch'][b][m]:,.0f} hyp/s at batch {int(m):,}"
+                                          for b, m in peaks))
     for b, m in res.get("sweep_cut", {}).items():
         lines.append(f"{b}: batch sweep stopped before {m:,} (predicted over {MAX_CALL_S:g} s per call)")
     for b, st in res.get("stages", {}).items():
