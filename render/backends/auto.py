@@ -91,23 +91,23 @@ def measure(batch: int = AUTO_BATCH, repeats: int = AUTO_REPEATS) -> dict:
     for name, info in _registry.REGISTRY.items():
         if not info.auto_candidate:
             continue
-        from render.scorer import Scorer
-
-        try:
-            scorer = Scorer(body, cams, backend=name)
+        try:  # the backend itself, as the Scorer builds it (render.scorer depends on this module)
+            backend = _registry.backend_class(name)(body, cams, near=100.0, far=20000.0)
         except (RuntimeError, ImportError, ValueError) as exc:
             skipped[name] = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             continue
-        with scorer:
+        try:
             if observed is None:
-                observed = scorer.silhouettes(truth)[0]
-            scorer.observe(observed)
-            scorer.counts(Y)  # warm-up
+                observed = backend.silhouettes(truth[None])[0]
+            backend.set_observed(observed)
+            backend.counts(Y)  # warm-up
             best = np.inf
             for _ in range(repeats):
                 t0 = time.perf_counter()
-                scorer.counts(Y)
+                backend.counts(Y)
                 best = min(best, time.perf_counter() - t0)
+        finally:
+            backend.release()
         rates[name] = batch / best
     return {"rates": rates, "skipped": skipped, "batch": batch}
 
