@@ -93,12 +93,12 @@ def training_poses(model) -> np.ndarray:
 
 @dataclass(frozen=True)
 class StartParams:
-    """The global search's settings. Cost: ``headings`` x the training frames of every model (every
-    ``phase_stride``-th) candidates, then the ``keep`` best and their mirrors (2 keep), then ``rounds`` x
-    ``samples`` steps for each of those 2 keep starts (80 training frames: 960 + 6 + 288 = 1,254)."""
+    """The global search's settings. Cost: ``headings`` x at most ``phases`` training frames (evenly spaced,
+    split evenly over the models) candidates, then the ``keep`` best and their mirrors (2 keep), then
+    ``rounds`` x ``samples`` steps for each of those 2 keep starts (12 x 40 + 6 + 288 = 774)."""
 
-    headings: int = 12  # evenly spaced headings tried, rad
-    phase_stride: int = 1  # every k-th training frame
+    headings: int = 12  # evenly spaced headings tried
+    phases: int = 40  # at most this many training frames (gait phases) in all, split evenly over the models
     keep: int = 3  # best candidates refined (each also mirrored left/right)
     rounds: int = 4  # refinement rounds
     samples: int = 12  # Gaussian steps per start per round
@@ -106,6 +106,14 @@ class StartParams:
     sigma_z_mm: float = 20.0
     sigma_yaw: float = 0.2
     sigma_joint: float = 0.03
+
+    def phases_per_model(self, n_models: int) -> int:
+        return max(1, self.phases // max(1, n_models))
+
+    def evaluations(self, models) -> int:
+        """Objective evaluations of one start over ``models`` (GIDRMs)."""
+        n = sum(min(len(m.pose_.X_), self.phases_per_model(len(models))) for m in models) * self.headings
+        return int(n + 2 * self.keep * (1 + self.rounds * self.samples))
 
 
 @dataclass
@@ -136,7 +144,9 @@ def global_search(score, models, masks, cameras, pelvis_height_mm: float, params
     yaws = -np.pi + 2 * np.pi * np.arange(params.headings) / params.headings
     cands, owner = [], []
     for k, model in enumerate(models):
-        T = training_poses(model)[::params.phase_stride]
+        T = training_poses(model)
+        n = min(len(T), params.phases_per_model(len(models)))
+        T = T[np.unique(np.linspace(0, len(T) - 1, n).round().astype(int))]
         C = np.repeat(T, len(yaws), axis=0)
         C[:, 0:3] = root
         C[:, layout.YAW] = np.tile(yaws, len(T))
@@ -211,11 +221,18 @@ class SelfStartingTracker:
     -> y0`` (the first frame's pose from its silhouettes), ``step(observation) -> y``, ``evaluations``
     (the inner tracker's plus every start's), ``history_``; ``starts_``: one dict per (re-)start with its
     frame, evaluations, F and reason ('start', 'F', 'offset').
+
+    Re-starts are paid from the budget: one is made only while the evaluations so far, plus a start's
+    cost (:meth:`StartParams.evaluations`), stay within ``budget_factor`` x the default GIDRMBO budget per frame (149) over the
+    frames so far plus ``horizon`` frames (a re-start may run ahead of the budget by that many frames).
     """
 
     def __init__(self, inner, params: StartParams = StartParams(), lost: LostTrack | None = None,
-                 restart: bool = True, seed: int = 0):
+                 restart: bool = True, seed: int = 0, budget_factor: float = 1.5, horizon: int = 10):
         self.inner, self.params, self.restart, self.seed = inner, params, bool(restart), seed
+        self.budget_factor, self.horizon = float(budget_factor), int(horizon)
+        # the default GIDRMBO budget per frame: the (current activity's) full search
+        self.base_per_frame_ = getattr(inner, "trackers", [inner])[0].evaluations_per_frame
         self.lost = LostTrack() if lost is None else lost
         self.models = list(getattr(inner, "models", None) or [inner.model])
 
@@ -238,6 +255,11 @@ class SelfStartingTracker:
     @property
     def y_(self) -> np.ndarray:
         return self.inner.y_
+
+    @property
+    def activities_(self) -> list[str]:
+        """The activity believed in per frame, when the inner tracker follows several (AttributeError else)."""
+        return self.inner.activities_
 
     def init(self, y0) -> None:
         """Start from a known pose (no start search); re-starts stay on."""
@@ -269,6 +291,12 @@ class SelfStartingTracker:
             self.inner.resume(res.y)
         self.lost.reset()
 
+    def _affordable(self) -> bool:
+        """Whether a re-start (costing what the last start cost) keeps the run within its budget."""
+        cost = self.params.evaluations(self.models)
+        allowed = self.budget_factor * self.base_per_frame_ * (self.frame_ + self.horizon)
+        return self.evaluations + cost <= allowed
+
     def start(self, observation) -> np.ndarray:
         """The first frame's pose (40,) from its silhouettes alone (the global search), and start there."""
         self.inner.init(layout.clip_to_limits(np.zeros(layout.STATE_DIM)))
@@ -287,7 +315,7 @@ class SelfStartingTracker:
         F = self.history_[-1].get("F") if self.history_ else None
         centre = silhouette_centre(observation, self.inner.scorer.cameras)
         offset = None if centre is None else float(np.linalg.norm(y[0:2] - centre[0:2]))
-        if self.lost.update(F, offset):
+        if self.lost.update(F, offset) and self._affordable():
             reason = "offset" if self.lost.far >= self.lost.offset_patience else "F"
             res = self._search(observation, reason)
             if res is not None and (F is None or res.F > F or reason == "offset"):

@@ -109,12 +109,18 @@ class GIDRMBOTracker(_Tracker):
     walking take): 34.1 vs 35.0 mm mean; with 8 training cycles 59 vs 86 mm on walk-1.
     Defaults h_root = h_bar = 8 (149 evaluations per frame in all, as before): walk-1..3 35.0 mm mean,
     85 mm worst frame, against 56.4 / 342 mm with 16 fine-tuning samples and no root-only ones.
+
+    ``keep_previous=False`` drops eq. 22 from both manifold searches: each returns the manifold's own best
+    point even when the previous estimate scores higher (how :mod:`estimator.activities` asks how well a
+    manifold explains a frame); it also saves one evaluation per search.
     """
 
     def __init__(self, model, scorer, params: MBOParams = MBOParams(), h_bar: int = 8,
                  sigma_fine: np.ndarray | None = None, seed: int = 0, fps: float | None = None,
-                 h_root: int = 8, sigma_root: np.ndarray | None = None, anchor: str = "data"):
+                 h_root: int = 8, sigma_root: np.ndarray | None = None, anchor: str = "data",
+                 keep_previous: bool = True):
         super().__init__(scorer, seed)
+        self.keep_previous = bool(keep_previous)  # False: no eq. 22 (a probe of the manifold's own best fit)
         if anchor not in ("data", "latent"):
             raise ValueError(f"anchor: expected 'data' or 'latent', got {anchor!r}")
         self.h_root, self.anchor = int(h_root), anchor
@@ -130,7 +136,7 @@ class GIDRMBOTracker(_Tracker):
 
     @property
     def evaluations_per_frame(self) -> int:
-        return 2 * self.params.evaluations_per_call() - 1 + self.h_bar + self.h_root
+        return 2 * self.params.evaluations_per_call() - (1 if self.keep_previous else 2) + self.h_bar + self.h_root
 
     def _refine(self, y: np.ndarray, F_y: float, n: int, sigma: np.ndarray) -> tuple[np.ndarray, float]:
         """Best of y and n samples from N(y, diag(sigma^2)) (clipped to the limits)."""
@@ -215,7 +221,8 @@ class GIDRMBOTracker(_Tracker):
             if self.anchor == "data":
                 i_star = sub.nearest_frame(self.m_step_ if sub.relative else y[sl])
             y[sl], F_y, _ = mbo_search(objective, f, sub.transform, sub.X_, y[sl],
-                                       self.params, self.rng_, F_prev=F_y, lengths=sub.lengths_,
+                                       self.params, self.rng_, F_prev=F_y if self.keep_previous else -np.inf,
+                                       lengths=sub.lengths_,
                                        cyclic=sub.gpdm_.cyclic, x_prev=x_prev, i_star=i_star)
             if sub.name == "root" and self.h_root:  # the free correction of place and heading
                 y, F_y = self._refine(y, F_y, self.h_root, self.sigma_root)

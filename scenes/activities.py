@@ -3,11 +3,15 @@ except in ``mixed-real``.
 
 Scenes (registered in :mod:`scenes.presets`; ``seed`` varies each reproducibly):
 
+- ``walk-straight``, ``jog-straight``: the procedural walk and jog along a straight line. (The loops of
+  :mod:`scenes.presets` always turn left, 1-2.5 rad/s, and a relative-root model of them keeps turning
+  on a straight path: a jog-loop model tracked the mixed scene's straight jog to 630 mm in 30 frames,
+  and jog-loop itself at 18 mm.)
 - ``stand``: standing still, with a slow lateral sway of the pelvis (15-25 mm, 3-5 s period),
-  breathing and slightly bent relaxed arms. Facing +x.
-- ``turn``: turning on the spot (80-120 deg/s, left or right by the seed), stepping in place with the
-  walk's joint curves at a 0.3 m/s stride and 0.85 strides/s.
-- ``mixed``: walks (1.3 m/s), slows to a stop over 0.8 s, stands, turns on the spot by about half a
+  breathing and slightly bent relaxed arms, facing +x: two sway periods by default.
+- ``turn``: turning on the spot (80-120 deg/s, to the left, then to the right), stepping in place with
+  the walk's joint curves at a 0.3 m/s stride and 0.85 strides/s.
+- ``mixed``: walks (1.3 m/s), slows to a stop within 0.5 s (about a step), stands, turns on the spot by about half a
   turn and jogs away (3 m/s), 6.2 s in all, from the procedural gaits of :mod:`scenes.gait`.
 - ``mixed-real``: real walking (the walk-2 window of long walk 1, 1.6 s), real jogging (the jog cycle
   of jog-1, 0.9 s) and real walking again (1.2 s), cut from the development takes. The walk windows are
@@ -34,26 +38,28 @@ _I = layout.index
 
 
 def stand_motion(frames: int | None = None, fps: float = 60.0, subject: str = "S1", seed: int = 0) -> Motion:
-    """Standing still (default 4 s), facing +x at the origin; see the module docstring."""
+    """Standing still (default two sway periods, 6-10 s), facing +x at the origin; see the module docstring.
+    Every term repeats with the sway, so whole sway periods are closed cycles."""
     rng = np.random.default_rng(seed)
-    n = int(round(4.0 * fps)) if frames is None else int(frames)
-    t = np.arange(n) / fps
     f = 1.0 / rng.uniform(3.0, 5.0)  # sway frequency, Hz
+    n = int(round(2.0 / f * fps)) if frames is None else int(frames)
+    t = np.arange(n) / fps
     amp = rng.uniform(15.0, 25.0)  # mm
     ph = rng.uniform(0, 2 * np.pi)
     s = get_subject(subject)
     leg = s.thigh + s.shank
     Y = np.zeros((n, layout.STATE_DIM))
-    sway = amp * np.sin(2 * np.pi * f * t + ph)
+    w = 2 * np.pi * f * t + ph
+    sway = amp * np.sin(w)
     Y[:, 1] = sway
-    Y[:, 2] = s.standing_pelvis_height - 4.0 * (1 - np.cos(2 * np.pi * f * t + ph) ** 2)  # the knees give a little
+    Y[:, 2] = s.standing_pelvis_height - 4.0 * np.sin(w) ** 2  # the knees give a little
     Y[:, _I("root_rot.roll")] = 0.3 * sway / leg
     for side, sign in (("l", 1.0), ("r", -1.0)):  # the feet stay under the hips as the pelvis sways
         Y[:, _I(f"{side}_hip.abduction")] = -sign * sway / leg * 0.7
         Y[:, _I(f"{side}_shoulder.abduction")] = rng.uniform(0.10, 0.18)
-        Y[:, _I(f"{side}_elbow.flexion")] = rng.uniform(0.15, 0.35) + 0.03 * np.sin(2 * np.pi * f * t)
-        Y[:, _I(f"{side}_knee.flexion")] = 0.04 + 0.02 * (1 - np.cos(2 * np.pi * f * t + ph) ** 2)
-    Y[:, _I("torso.flexion")] = 0.02 + 0.01 * np.sin(2 * np.pi * 0.25 * t)  # breathing
+        Y[:, _I(f"{side}_elbow.flexion")] = rng.uniform(0.15, 0.35) + 0.03 * np.sin(w)
+        Y[:, _I(f"{side}_knee.flexion")] = 0.04 + 0.02 * np.sin(w) ** 2
+    Y[:, _I("torso.flexion")] = 0.02 + 0.01 * np.sin(3 * w)  # breathing, three breaths per sway
     Y[:, _I("torso.lateral")] = -0.25 * sway / leg
     Y = layout.clip_to_limits(Y)
     return Motion(Y, fps, subject, "stand", {"activity": "stand", "sway_mm": amp, "sway_hz": f})
@@ -62,20 +68,33 @@ def stand_motion(frames: int | None = None, fps: float = 60.0, subject: str = "S
 def turn_motion(frames: int | None = None, fps: float = 60.0, subject: str = "S1", seed: int = 0,
                 rate_deg_s: float | None = None) -> Motion:
     """Turning on the spot (default 3 s) at the origin, starting facing +x, at ``rate_deg_s`` (+ = to the
-    left; default 80-120 deg/s by the seed, left for even seeds); see the module docstring."""
+    left); by default 80-120 deg/s by the seed, to the left for the first half and to the right for the
+    second (a training scene holds both ways); see the module docstring."""
     from scenes import gait
 
     rng = np.random.default_rng(seed)
     n = int(round(3.0 * fps)) if frames is None else int(frames)
     if rate_deg_s is None:
-        rate_deg_s = rng.uniform(80.0, 120.0) * (1 if seed % 2 == 0 else -1)
-    rate = np.deg2rad(rate_deg_s)  # rad/s
+        mag = rng.uniform(80.0, 120.0)
+        rate = np.deg2rad(np.where(np.arange(n) < n // 2, mag, -mag))  # rad/s, per frame
+    else:
+        rate = np.full(n, np.deg2rad(rate_deg_s))
     cyc = gait.gait_cycle("walk", speed=300.0, cadence=0.85, arm_swing=0.4, subject=subject)
     phi = float(rng.uniform(0, 1)) + cyc.cadence * np.arange(n) / fps
     Y = cyc.joint_angles(phi)
     Y[:, 1] = 0.5 * cyc.sway(phi)
-    Y[:, layout.YAW] = layout.wrap_angle(Y[:, layout.YAW] + rate * np.arange(n) / fps)
-    return Motion(Y, fps, subject, "turn", {"activity": "turn", "turn_rate_deg_s": float(np.rad2deg(rate))})
+    Y[:, layout.YAW] = layout.wrap_angle(Y[:, layout.YAW] + np.concatenate([[0.0], np.cumsum(rate[1:])]) / fps)
+    return Motion(Y, fps, subject, "turn", {"activity": "turn", "turn_rate_deg_s": np.rad2deg(rate[[0, -1]]).tolist()})
+
+
+def straight_motion(kind: str):
+    """Scene function: the procedural ``kind`` ('walk' or 'jog') along a straight line (+x from the
+    origin), speed +-3 % and start phase by the seed; 4 s by default."""
+    def fn(frames=None, fps=60.0, subject="S1", seed=0) -> Motion:
+        m = _line_motion(kind, 4.0 if frames is None else frames / fps, fps, subject, np.random.default_rng(seed))
+        m.meta["activity"] = kind
+        return m
+    return fn
 
 
 def _line_motion(kind: str, seconds: float, fps: float, subject: str, rng) -> Motion:
@@ -148,7 +167,7 @@ def mixed_motion(frames: int | None = None, fps: float = 60.0, subject: str = "S
     # about half a turn over the 1.5 s between the cross-fades' middles, so the jog comes back past the walk
     turn = turn_motion(int(round(1.9 * fps)), fps, subject, seed, rate_deg_s=rng.uniform(110.0, 130.0))
     jog = _line_motion("jog", 1.3, fps, subject, rng)
-    m = stitch([("walk", walk), ("stand", stand), ("turn", turn), ("jog", jog)], [0.8, 0.4, 0.4], fps, subject,
+    m = stitch([("walk", walk), ("stand", stand), ("turn", turn), ("jog", jog)], [0.5, 0.4, 0.4], fps, subject,
                "mixed", {"attribution": "procedural motion: gidrmbo scenes.gait and scenes.activities"},
                turn_deg=135.0)  # the path along the capture area's diagonal, where the humaneva3 views hold it
     return _first(m, frames)
@@ -182,7 +201,9 @@ def _first(m: Motion, frames: int | None) -> Motion:
 
 
 SCENES = {
-    "stand": (stand_motion, "standing still with a slow sway (4 s by default)"),
+    "walk-straight": (straight_motion("walk"), "walking (~1.3 m/s) along a straight line (4 s by default)"),
+    "jog-straight": (straight_motion("jog"), "jogging (~3 m/s) along a straight line (4 s by default)"),
+    "stand": (stand_motion, "standing still with a slow sway (two sway periods, 6-10 s, by default)"),
     "turn": (turn_motion, "turning on the spot, stepping in place (3 s by default)"),
     "mixed": (mixed_motion, "walks, slows to a stop, stands, turns on the spot and jogs away (6.2 s, procedural)"),
     "mixed-real": (mixed_real_motion, "real walking, jogging, walking again cut from the development takes (3.3 s)"),

@@ -15,6 +15,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from estimator import metrics
+from estimator.activities import ActivityModel, MultiActivityTracker, load_model
 from estimator.gidrm import GIDRM
 from estimator.mbo import MBOParams
 from estimator.trackers import (TRACKER_NAMES, AnnealedParticleFilter, GaussianParticleFilter, GIDRMBOTracker,
@@ -28,7 +29,7 @@ from tools.dataset import open_dataset
 from tools.sources import parse_window
 
 
-def make_tracker(name: str, scorer, model: GIDRM | None, budget: int | None = None, seed: int = 0,
+def make_tracker(name: str, scorer, model: GIDRM | ActivityModel | None, budget: int | None = None, seed: int = 0,
                  fps: float | None = None, **opts):
     """A tracker by name (:data:`TRACKER_NAMES`): gidrmbo, pf, apf or gpf; ``-cv`` names the baselines
     with a constant-velocity motion model instead of the random walk. ``budget`` (objective evaluations per frame, default
@@ -46,6 +47,8 @@ def make_tracker(name: str, scorer, model: GIDRM | None, budget: int | None = No
         if model is None:
             raise ValueError("--model: the gidrmbo tracker needs a trained GIDRM model (gidrmbo train)")
         tk = {k: opts.pop(k) for k in ("h_bar", "sigma_fine", "h_root", "sigma_root", "anchor") if k in opts}
+        if isinstance(model, ActivityModel):  # several activities: GIDRMBO on each manifold, switching by score
+            return MultiActivityTracker(model, scorer, seed=seed, fps=fps, params=MBOParams(**opts), **tk)
         return GIDRMBOTracker(model, scorer, params=MBOParams(**opts), seed=seed, fps=fps, **tk)
     if name == "pf":
         return ParticleFilter(scorer, n_particles=budget, seed=seed, **opts)
@@ -159,8 +162,14 @@ def _fill_run(tmp: Path, result: dict, settings: dict) -> None:
         doc["starts"] = result["starts"]
         doc["restart_frames"] = [int(s["frame"]) for s in result["starts"] if s["reason"] != "start"]
         doc["evaluations_per_frame_with_starts"] = float(np.sum(result["evaluations"]) / max(frames, 1))
-    if "activities" in result:  # the activity the tracker believes in, per frame
+    if "activities" in result:  # the activity the tracker believes in, per frame (and the truth, if known)
+        from tools.activities import activity_accuracy, switch_delays
+
         doc["activities"] = result["activities"]
+        if result.get("true_activities"):
+            doc["true_activities"] = result["true_activities"]
+            doc["activity_accuracy"] = activity_accuracy(result["true_activities"], result["activities"])
+            doc["switch_delays"] = switch_delays(result["true_activities"], result["activities"])
     atomic.write_json(tmp / "run.json", doc)
 
 
@@ -228,13 +237,14 @@ def read_run(path) -> dict:
 def run_estimation(dataset_dir, out, tracker: str = "gidrmbo", model_path=None, frames: str | None = None,
                    resolution=(160, 120), backend: str = "auto", subject: str | None = None, coarse: bool = True,
                    budget: int | None = None, seed: int = 0, progress: bool = True, paper_search: bool = False,
-                   init: str = "truth", restart: bool = True) -> Path:
+                   init: str = "truth", restart: bool | None = None) -> Path:
     """Library entry of `gidrmbo estimate`: track a dataset, write a run directory, return its path.
 
     The scorer's body is ``subject`` (default: the dataset's subject), coarse by default. ``paper_search``
     runs GIDRMBO's search as the paper has it (:data:`PAPER_SEARCH`; with a ``--root absolute`` model, the
-    paper's setting). ``init='auto'`` starts GIDRMBO from the first frame's silhouettes alone and lets it
-    start again by itself when it loses the body (``restart``; :mod:`estimator.initialise`).
+    paper's setting). ``init='auto'`` starts GIDRMBO from the first frame's silhouettes alone; ``restart``
+    lets it start again by itself when it loses the body (default: with ``init='auto'`` only;
+    :mod:`estimator.initialise`).
     """
     out = Path(out)
     with atomic.DirLock(out):  # held from the first check to the last file: a second writer is refused
@@ -249,30 +259,36 @@ def _estimate(dataset_dir, out, tracker, model_path, frames, resolution, backend
 
     if init not in INIT_MODES:
         raise ValueError(f"--init: expected one of {', '.join(INIT_MODES)}, got {init!r}")
-    if init == "auto" and tracker != "gidrmbo":
-        raise ValueError(f"--init auto: needs --tracker gidrmbo (its model's training poses seed the search), "
-                         f"got {tracker!r}")
+    restart = init == "auto" if restart is None else bool(restart)
+    if (init == "auto" or restart) and tracker != "gidrmbo":
+        raise ValueError(f"--init auto / --restart: needs --tracker gidrmbo (its model's training poses seed the "
+                         f"search), got {tracker!r}")
     ds = open_dataset(dataset_dir)
     start, stop = parse_window(frames, ds.n_frames, "--frames")
     if stop - start < 2:
         raise ValueError(f"--frames: window {start}:{stop} has no frame to track after the first (needs >= 2 frames)")
-    model = GIDRM.load(model_path) if model_path else None
+    model = load_model(model_path) if model_path else None  # a GIDRM or an ActivityModel
     subj = subject or ds.subject
     body = body_mod.get_body(subj, coarse=coarse)
     with Scorer(body, ds.cameras, resolution=resolution, backend=backend) as scorer:
         if budget is None and tracker != "gidrmbo":
-            budget = GIDRMBOTracker(model, scorer).evaluations_per_frame if model else 150
+            budget = make_tracker("gidrmbo", scorer, model).evaluations_per_frame if model else 150
         opts = dict(PAPER_SEARCH) if paper_search and tracker == "gidrmbo" else {}
         trk = make_tracker(tracker, scorer, model, budget=budget, seed=seed, fps=ds.fps, **opts)
-        if init == "auto":
+        if init == "auto" or restart:
             from estimator.initialise import SelfStartingTracker
 
             trk = SelfStartingTracker(trk, restart=restart, seed=seed)
         result = track(ds, trk, start, stop, body.skeleton, progress=progress, init=init)
         backend_name = scorer.backend_name
+    if "activities" in result:
+        from tools.activities import true_activities
+
+        result["true_activities"] = true_activities(ds, start, stop)
     settings = {"dataset": str(Path(dataset_dir).resolve()), "tracker": tracker,
+                "activities": model.names if isinstance(model, ActivityModel) else None,
                 "model": str(Path(model_path).resolve()) if model_path else None,
                 "frames": [start, stop], "resolution": list(resolution), "backend": backend_name,
                 "scorer_body": body.name, "seed": seed, "budget": budget, "paper_search": bool(paper_search),
-                "init": init, "restart": bool(restart and init == "auto")}
+                "init": init, "restart": restart}
     return _write_run(out, result, settings)

@@ -29,7 +29,10 @@ def error_curves(runs: list[dict], path) -> None:
         e = np.asarray(r["errors_mm"])
         s = r["summary"]
         label = f"{run_label(r)}: mean {s['mean_mm']:.1f} mm, max {s['max_mm']:.1f} mm"
-        ax.plot(np.arange(r["settings"]["frames"][0], r["settings"]["frames"][0] + len(e)), e, label=label, lw=1.5)
+        line, = ax.plot(np.arange(r["settings"]["frames"][0], r["settings"]["frames"][0] + len(e)), e, label=label,
+                        lw=1.5)
+        for t in r.get("restart_frames", []):  # where the tracker started again by itself
+            ax.axvline(r["settings"]["frames"][0] + t, color=line.get_color(), ls=":", lw=1)
     ax.set_xlabel("frame")
     ax.set_ylabel("15-marker error (mm)")
     ax.set_ylim(bottom=0)
@@ -38,6 +41,41 @@ def error_curves(runs: list[dict], path) -> None:
     fig.tight_layout()
     _save_fig(fig, path)
     plt.close(fig)
+
+
+def activity_timeline(runs: list[dict], path) -> bool:
+    """A PNG strip per run with activities (``estimate --model`` of `train --activity`): the activity the
+    tracker believed in per frame, under the true one when the dataset knows it, re-starts marked.
+    False (nothing written) when no run has activities."""
+    runs = [r for r in runs if r.get("activities")]
+    if not runs:
+        return False
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = sorted({a for r in runs for a in r["activities"] + (r.get("true_activities") or [])})
+    colours = {n: plt.get_cmap("tab10")(i % 10) for i, n in enumerate(names)}
+    rows = [row for r in runs for row in ([("truth", r["true_activities"], r)] if r.get("true_activities") else [])
+            + [(run_label(r), r["activities"], r)]]
+    fig, ax = plt.subplots(figsize=(8, 0.5 + 0.45 * len(rows)), dpi=120)
+    for k, (label, acts, r) in enumerate(rows):
+        t0 = r["settings"]["frames"][0]
+        for t, a in enumerate(acts):
+            ax.barh(k, 1, left=t0 + t - 0.5, color=colours[a], height=0.8, lw=0)
+        if label != "truth":
+            for t in r.get("restart_frames", []):
+                ax.plot(t0 + t, k, "kv", ms=6)
+    ax.set_yticks(range(len(rows)), [row[0] for row in rows], fontsize=7)
+    ax.invert_yaxis()
+    ax.set_xlabel("frame")
+    ax.legend(handles=[plt.Rectangle((0, 0), 1, 1, color=colours[n]) for n in names], labels=names, fontsize=7,
+              ncol=len(names), loc="upper center", bbox_to_anchor=(0.5, -0.35 if len(rows) < 3 else -0.2))
+    fig.tight_layout()
+    _save_fig(fig, path)
+    plt.close(fig)
+    return True
 
 
 def _save_fig(fig, path) -> None:
@@ -121,13 +159,23 @@ def overlay_video(run: dict, path, width: int = 320, fps: float | None = None) -
 
 
 def summary_table(runs: list[dict]) -> tuple[str, str]:
-    """(markdown, html) tables: tracker, evaluations/frame, mean/std/max error, s/frame."""
+    """(markdown, html) tables: tracker, evaluations/frame, mean/std/max error, s/frame; with runs that
+    started from the silhouettes or followed activities also the evaluations/frame with the starts, the
+    re-start frames and the share of frames with the right activity."""
     head = ["run", "tracker", "evals/frame", "mean mm", "std mm", "max mm", "s/frame", "backend"]
+    extra = any("starts" in r or "activities" in r for r in runs)
+    if extra:
+        head += ["evals/frame with starts", "re-starts at", "activity right"]
     rows = []
     for r in runs:
         s, m = r["settings"], r["summary"]
         rows.append([Path(r["path"]).name, s["tracker"], f"{r['evaluations_per_frame']:.0f}", f"{m['mean_mm']:.1f}",
                      f"{m['std_mm']:.1f}", f"{m['max_mm']:.1f}", f"{r['seconds_per_frame']:.3f}", s["backend"]])
+        if extra:
+            acc = r.get("activity_accuracy")
+            rows[-1] += [f"{r['evaluations_per_frame_with_starts']:.0f}" if "starts" in r else "",
+                         ", ".join(str(t) for t in r.get("restart_frames", [])) or ("none" if "starts" in r else ""),
+                         "" if acc is None else f"{100 * acc:.0f} %"]
     md = "| " + " | ".join(head) + " |\n|" + "---|" * len(head) + "\n"
     md += "".join("| " + " | ".join(r) + " |\n" for r in rows)
     th = "".join(f"<th>{html.escape(h)}</th>" for h in head)
@@ -190,7 +238,7 @@ def write_report(run_dirs: list, out, overlay_frames: int = 6, video: bool = Fal
 
 def _fill_report(runs: list[dict], out: Path, overlay_frames: int, video: bool) -> None:
     error_curves(runs, out / "errors.png")
-    imgs = ["errors.png"]
+    imgs = ["errors.png"] + (["activities.png"] if activity_timeline(runs, out / "activities.png") else [])
     for r in runs:
         name = f"overlay_{Path(r['path']).name}.png"
         overlays(r, out / name, overlay_frames)

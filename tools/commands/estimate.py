@@ -11,14 +11,17 @@ def estimate(args) -> int:
     out = run_estimation(args.dataset, args.out, tracker=args.tracker, model_path=args.model, frames=args.frames,
                          resolution=parse_resolution(args.resolution), backend=args.backend, subject=args.subject,
                          coarse=not args.full_body, budget=args.budget, seed=args.seed, progress=not args.quiet,
-                         paper_search=args.paper_search, init=args.init, restart=not args.no_restart)
+                         paper_search=args.paper_search, init=args.init, restart=args.restart)
     r = read_run(out)
     s = r["summary"]
-    starts = r.get("starts")
-    if starts:
-        print(f"start from the silhouettes: {starts[0]['evaluations']} evaluations; re-starts at frames "
-              f"{r['restart_frames'] or 'none'}; {r['evaluations_per_frame_with_starts']:.0f} evaluations/frame "
-              f"with the starts")
+    if "starts" in r:
+        first = [s for s in r["starts"] if s["reason"] == "start"]
+        print((f"start from the silhouettes: {first[0]['evaluations']} evaluations; " if first else "")
+              + f"re-starts at frames {r['restart_frames'] or 'none'}; "
+              f"{r['evaluations_per_frame_with_starts']:.0f} evaluations/frame with the starts")
+    if r.get("activity_accuracy") is not None:
+        delays = ", ".join(f"{d['to']} {d['delay'] if d['delay'] is not None else 'never'}" for d in r["switch_delays"])
+        print(f"activity right in {100 * r['activity_accuracy']:.0f} % of the frames; frames to switch: {delays}")
     print(f"wrote {out}: {args.tracker} over {s['frames']} frames, {r['evaluations_per_frame']:.0f} evaluations/frame, "
           f"error mean {s['mean_mm']:.1f} mm, std {s['std_mm']:.1f}, max {s['max_mm']:.1f} "
           f"({r['seconds_per_frame']:.3f} s/frame, {r['settings']['backend']} scorer)")
@@ -50,7 +53,11 @@ def register(sub) -> None:
                    help="first pose: truth (default, the paper's) or auto (from the first frame's silhouettes alone: "
                         "their triangulated centre and a global search over the model's training poses and headings; "
                         "the tracker then starts again by itself when it loses the body)")
-    p.add_argument("--no-restart", action="store_true", help="with --init auto: never start again by itself")
+    import argparse
+
+    p.add_argument("--restart", action=argparse.BooleanOptionalAction, default=None,
+                   help="start again from the silhouettes by itself when the body is lost (F low for several frames, "
+                        "or the silhouettes away from the estimate); default: on with --init auto, off with truth")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="run directory to write")
     p.add_argument("--quiet", action="store_true")

@@ -25,9 +25,26 @@ def resolve_motion(motion: str | None = None, scene: str | None = None, fps: flo
     return m
 
 
+def resolve_source(text: str, args):
+    """One source of an --activity: a motion file when such a file exists, else a built-in scene or trial."""
+    from pathlib import Path
+
+    if Path(text).is_file():
+        return resolve_motion(motion=text, fps=args.fps, subject=args.subject, window=args.window)
+    return resolve_motion(scene=text, fps=args.fps, frames=args.frames, subject=args.subject, seed=args.seed,
+                          window=args.window)
+
+
 def run(args) -> int:
     from tools.training import DEFAULT_MAX_FRAMES, train_model
 
+    if args.activity and (args.motion or args.scene):
+        raise ValueError("give either --activity NAME=SOURCE,... (several activities) or --motion/--scene (one), "
+                         "not both")
+    if args.transitions and not args.activity:
+        raise ValueError("--transitions: only with --activity")
+    if args.activity:
+        return run_activities(args)
     if not args.motion and not args.scene:
         raise ValueError("give at least one --motion FILE or --scene NAME")
     if not (args.fps > 0):
@@ -36,10 +53,7 @@ def run(args) -> int:
                for f in args.motion or []]
     sources += [resolve_motion(scene=s, fps=args.fps, frames=args.frames, subject=args.subject, seed=args.seed,
                                window=args.window) for s in args.scene or []]
-    params = dict(max_iter=args.max_iter, balanced=not args.unbalanced, rel_epsilon=args.rel_epsilon,
-                  width_scale=args.width_scale, seed=args.seed, root=args.root)
-    if args.cyclic is not None:
-        params["cyclic"] = args.cyclic
+    params = _params(args)
     t0 = time.perf_counter()
     max_frames = DEFAULT_MAX_FRAMES if args.max_frames is None else (args.max_frames or None)
     model = train_model(sources, fps=args.fps, cycles=args.cycles, max_frames=max_frames,
@@ -58,6 +72,41 @@ def run(args) -> int:
     return 0
 
 
+def _params(args) -> dict:
+    params = dict(max_iter=args.max_iter, balanced=not args.unbalanced, rel_epsilon=args.rel_epsilon,
+                  width_scale=args.width_scale, seed=args.seed, root=args.root)
+    if args.cyclic is not None:
+        params["cyclic"] = args.cyclic
+    return params
+
+
+def run_activities(args) -> int:
+    """`train --activity NAME=SRC,... ...`: one GIDRM per activity, saved together in one model file."""
+    from tools.activities import parse_activity, parse_transitions, train_activities
+    from tools.training import DEFAULT_MAX_FRAMES
+
+    if not (args.fps > 0):
+        raise ValueError(f"--fps: expected a positive frame rate, got {args.fps}")
+    sources = {}
+    for text in args.activity:
+        name, srcs = parse_activity(text)
+        if name in sources:
+            raise ValueError(f"--activity: {name!r} is given twice")
+        sources[name] = [resolve_source(s, args) for s in srcs]
+    max_frames = DEFAULT_MAX_FRAMES if args.max_frames is None else (args.max_frames or None)
+    t0 = time.perf_counter()
+    model = train_activities(sources, parse_transitions(args.transitions), progress=not args.quiet, fps=args.fps,
+                             cycles=args.cycles, max_frames=max_frames, split=not args.whole, **_params(args))
+    model.save(args.out)
+    if not args.quiet:
+        for k, (name, m) in enumerate(zip(model.names, model.models)):
+            nb = ", ".join(model.names[j] for j in model.neighbours(k)) or "none"
+            print(f"{name}: {len(m.training_)} training sequence(s), {int(sum(m.pose_.lengths_))} frames; "
+                  f"changes to {nb}")
+        print(f"fitted {len(model.names)} activities in {time.perf_counter() - t0:.1f} s -> {args.out}")
+    return 0
+
+
 def register(sub) -> None:
     p = sub.add_parser("train", help="fit a GIDRM (GPDM + OLS back-mapping per sub-vector) to one or more motions",
                        description="Fit one GPDM and one OLS back-mapping per sub-vector (root 0:6, pose 6:40) to "
@@ -67,6 +116,12 @@ def register(sub) -> None:
                    help="motion file: gidrmbo .npz, DeepMimic .txt/.json or BVH (repeat for several takes)")
     p.add_argument("--scene", metavar="NAME", action="append",
                    help="built-in scene or trial (e.g. walk-loop, walk-train, jog-train; repeatable)")
+    p.add_argument("--activity", metavar="NAME=SRC[,SRC...]", action="append",
+                   help="several activities in one model file, one GIDRM each (repeat: --activity walk=walk-train,"
+                        "walk-train-2 --activity jog=jog-train --activity stand=stand --activity turn=turn); each "
+                        "SRC a motion file or a built-in scene or trial")
+    p.add_argument("--transitions", metavar="A:B[,C:D...]",
+                   help="with --activity: the changes of activity the tracker looks for, both ways (default: every pair)")
     p.add_argument("--window", metavar="START:STOP", help="frames [START, STOP) of every source, after resampling")
     p.add_argument("--cycles", type=int, default=1,
                    help="gait cycles per training sequence (default 1: each source cut into consecutive whole cycles)")

@@ -1,0 +1,249 @@
+"""Several activities in one model, and a tracker that follows a motion that changes activity (issue 11).
+
+- :class:`ActivityModel`: one :class:`estimator.gidrm.GIDRM` per activity (e.g. walk, jog, stand, turn)
+  and the transitions a person makes between them (each activity's neighbours; default: every other
+  activity). Saved as one npz (format ``gidrmbo-activities``): a JSON header with every activity's own
+  GIDRM header, and each GIDRM's arrays under ``<activity>/``; no pickle. :func:`load_model` reads either
+  kind of model file, so single-GIDRM files keep loading everywhere.
+- :class:`MultiActivityTracker`: one GIDRMBO tracker per activity. Each frame the current activity's
+  tracker runs its full search; ``probes`` neighbours (in turn) run a small search (``probe_params``) from
+  the same previous estimate. The frame's estimate is the best-scoring of these (a mix by score); the
+  belief switches to a neighbour once its probe has beaten the current manifold's F by more than
+  ``margin`` in ``switch_after`` of its probes in a row. Every tracker goes on from the frame's estimate.
+  ``activities_``: the activity believed in, per frame.
+"""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from estimator.gidrm import FORMAT as GIDRM_FORMAT
+from estimator.gidrm import GIDRM
+from estimator.mbo import MBOParams
+from estimator.trackers import GIDRMBOTracker
+from scenes import layout
+
+FORMAT = "gidrmbo-activities"
+FORMAT_VERSION = 1
+# a probe: the linear search's 5 knots only, one round of 6 Boltzmann samples, no eq. 22, no root-only or
+# fine-tuning samples: 2 x 12 = 24 evaluations
+PROBE_PARAMS = MBOParams(n_ls=0, n_lns=6, rounds=1)
+
+
+class ActivityModel:
+    """One GIDRM per activity. ``models``: {name: fitted GIDRM} (one frame rate); ``transitions``: pairs
+    (a, b) of activities a person changes between (both ways); None: every pair."""
+
+    def __init__(self, models: dict, transitions=None):
+        if not models:
+            raise ValueError("activities: expected at least one activity model, got none")
+        self.names = [str(n) for n in models]
+        self.models = [models[n] for n in models]
+        for n in self.names:
+            if not n or "/" in n or "=" in n or "," in n:
+                raise ValueError(f"activity: expected a name without '/', '=' or ',', got {n!r}")
+        rates = {float(m.fps_) for m in self.models}
+        if len(rates) != 1:
+            raise ValueError(f"activities: the models have different frame rates {sorted(rates)}; train them at one")
+        self.fps_ = rates.pop()
+        if transitions is None:
+            transitions = [(a, b) for i, a in enumerate(self.names) for b in self.names[i + 1:]]
+        self.transitions = []
+        for a, b in transitions:
+            for x in (a, b):
+                if x not in self.names:
+                    raise ValueError(f"transitions: unknown activity {x!r}; expected one of {', '.join(self.names)}")
+            if a != b:
+                self.transitions.append((str(a), str(b)))
+
+    def index(self, name: str) -> int:
+        if name not in self.names:
+            raise ValueError(f"activity: unknown activity {name!r}; expected one of {', '.join(self.names)}")
+        return self.names.index(name)
+
+    def neighbours(self, k: int) -> list[int]:
+        """Indices of the activities one transition away from activity ``k``, in model order."""
+        a = self.names[k]
+        nb = {b for x, b in self.transitions if x == a} | {x for x, b in self.transitions if b == a}
+        return [i for i, n in enumerate(self.names) if n in nb]
+
+    def save(self, path) -> None:
+        """Write every activity's GIDRM into one .npz (JSON header + arrays, no pickle); atomic replace."""
+        path = Path(path)
+        header = {"format": FORMAT, "format_version": FORMAT_VERSION, "layout_version": layout.LAYOUT_VERSION,
+                  "activities": self.names, "transitions": [list(t) for t in self.transitions], "models": {}}
+        arrays = {}
+        with tempfile.TemporaryDirectory() as d:
+            for name, m in zip(self.names, self.models):
+                f = Path(d) / "m.npz"
+                m.save(f)
+                with np.load(f, allow_pickle=False) as z:
+                    header["models"][name] = json.loads(str(z["header"]))
+                    arrays.update({f"{name}/{k}": z[k] for k in z.files if k != "header"})
+        tmp = path.with_name(path.name + ".tmp.npz")
+        np.savez_compressed(tmp, header=np.array(json.dumps(header)), **arrays)
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path) -> "ActivityModel":
+        header, arrays = _read(path)
+        if header.get("format") != FORMAT:
+            raise ValueError(f"{path}: header field 'format' is {header.get('format')!r}, expected {FORMAT!r}")
+        if header.get("format_version") != FORMAT_VERSION:
+            raise ValueError(f"{path}: header field 'format_version' is {header.get('format_version')!r}, "
+                             f"expected {FORMAT_VERSION}")
+        try:
+            models = {}
+            with tempfile.TemporaryDirectory() as d:
+                for name in header["activities"]:
+                    f = Path(d) / "m.npz"
+                    sub = {k[len(name) + 1:]: v for k, v in arrays.items() if k.startswith(name + "/")}
+                    np.savez(f, header=np.array(json.dumps(header["models"][name])), **sub)
+                    try:
+                        models[name] = GIDRM.load(f)
+                    except ValueError as e:  # name the activity, not the temporary file
+                        raise ValueError(f"{path}: activity {name!r}: {str(e).split(': ', 1)[-1]}") from None
+            return cls(models, [tuple(t) for t in header["transitions"]])
+        except (KeyError, TypeError) as e:
+            raise ValueError(f"{path}: activity model is missing field {e.args[0]!r}") from None
+
+
+def _read(path) -> tuple[dict, dict]:
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such model file")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            header = json.loads(str(z["header"]))
+            arrays = {k: z[k] for k in z.files if k != "header"}
+    except (KeyError, ValueError, OSError, json.JSONDecodeError) as e:
+        raise ValueError(f"{path}: not a gidrmbo model npz (needs a JSON 'header' array; {type(e).__name__})") from None
+    if not isinstance(header, dict):
+        raise ValueError(f"{path}: header is not a JSON object")
+    return header, arrays
+
+
+def load_model(path):
+    """A model file of either kind: a :class:`GIDRM` (``gidrmbo train``) or an :class:`ActivityModel`
+    (``gidrmbo train --activity ...``), by its header's 'format'."""
+    header, _ = _read(path)
+    if header.get("format") == FORMAT:
+        return ActivityModel.load(path)
+    if header.get("format") == GIDRM_FORMAT:
+        return GIDRM.load(path)
+    raise ValueError(f"{path}: header field 'format' is {header.get('format')!r}, expected {GIDRM_FORMAT!r} or "
+                     f"{FORMAT!r} (train one with `gidrmbo train`)")
+
+
+class MultiActivityTracker:
+    """GIDRMBO over several activity manifolds (see the module docstring).
+
+    ``model``: an :class:`ActivityModel`; ``probes``: neighbours probed per frame (taken in turn);
+    ``probe_params``: their search (:data:`PROBE_PARAMS`, 24 evaluations each); ``margin`` (F units) and
+    ``switch_after`` (probes in a row) the switching rule; ``tracker_opts`` go to every activity's full
+    :class:`GIDRMBOTracker`. Interface of every tracker (``init``, ``step``, ``evaluations``, ``history_``)
+    plus ``resume(y, y_before=None, activity=None)``, ``models`` and ``activities_``.
+    """
+
+    def __init__(self, model: ActivityModel, scorer, seed: int = 0, fps: float | None = None, probes: int = 1,
+                 probe_params: MBOParams = PROBE_PARAMS, margin: float = 0.5, switch_after: int = 2,
+                 **tracker_opts):
+        self.model, self.scorer, self.seed = model, scorer, seed
+        self.models = model.models
+        self.n_probes, self.margin, self.switch_after = int(probes), float(margin), int(switch_after)
+        if self.n_probes < 0 or self.switch_after < 1:
+            raise ValueError(f"probes >= 0 and switch_after >= 1 expected, got {probes}, {switch_after}")
+        self.trackers = [GIDRMBOTracker(m, scorer, seed=seed + 101 * k, fps=fps, **tracker_opts)
+                         for k, m in enumerate(self.models)]
+        self.probe_trackers = [GIDRMBOTracker(m, scorer, params=probe_params, h_bar=0, h_root=0, keep_previous=False,
+                                              seed=seed + 101 * k + 53, fps=fps) for k, m in enumerate(self.models)]
+
+    @property
+    def evaluations(self) -> int:
+        return int(sum(t.evaluations for t in self.trackers + self.probe_trackers))
+
+    @property
+    def evaluations_per_frame(self) -> int:
+        """The current activity's full search plus the probes of one frame (its own and its neighbours')."""
+        nb = len(self.model.neighbours(self.active_)) if hasattr(self, "active_") else len(self.models) - 1
+        n = min(self.n_probes, nb)
+        return self.trackers[0].evaluations_per_frame + (n + (n > 0)) * self.probe_trackers[0].evaluations_per_frame
+
+    @property
+    def activity_(self) -> str:
+        return self.model.names[self.active_]
+
+    def nearest_activity(self, y) -> int:
+        """The activity whose training poses come nearest the pose of ``y`` (40,) (scaled joint angles)."""
+        d = []
+        for m in self.models:
+            F = m.pose_.features(np.asarray(y)[layout.POSE])[0] - m.pose_.training_features_
+            d.append(float(np.min(np.einsum("nd,nd->n", F, F))) * m.pose_.scale_ ** 2)
+        return int(np.argmin(d))
+
+    def init(self, y0) -> None:
+        """Start from a known pose, in the activity whose training poses come nearest it."""
+        for t in self.trackers + self.probe_trackers:
+            t.init(y0)
+        self.y_ = self.trackers[0].y_.copy()
+        self.y_before_ = None
+        self.history_ = []
+        self.active_ = self.nearest_activity(self.y_)
+        self.activities_ = [self.activity_]  # frame 0's
+        self.wins_ = np.zeros(len(self.models), int)
+        self.turn_ = 0
+
+    def resume(self, y, y_before=None, activity: int | None = None) -> None:
+        """Go on from ``y`` (a re-start) in ``activity`` (index; default the nearest by pose)."""
+        self.active_ = self.nearest_activity(y) if activity is None else int(activity)
+        self.trackers[self.active_].resume(y, y_before)
+        self.y_, self.y_before_ = np.asarray(y, dtype=np.float64).copy(), y_before
+        self.wins_[:] = 0
+        self.activities_[-1] = self.activity_  # the belief of the frame it re-started at
+
+    def _probe(self, k: int, observation, y_prev, y_before) -> tuple[float, np.ndarray]:
+        """Activity k's own best fit of this frame (its probe from the last estimate): (F, pose)."""
+        probe = self.probe_trackers[k]
+        probe.resume(y_prev, y_before)
+        y = probe.step(observation)
+        return float(probe.history_[-1]["F"]), y
+
+    def step(self, observation) -> np.ndarray:
+        a = self.active_
+        full = self.trackers[a]
+        y_prev, y_before = self.y_, self.y_before_
+        y = full.step(observation)
+        F = full.history_[-1].get("F")
+        best, probed = (F, y, a), {}
+        nb = self.model.neighbours(a)
+        if F is not None and nb and self.n_probes:  # observed: the current manifold's probe against its neighbours'
+            Fa, ya = self._probe(a, observation, y_prev, y_before)
+            probed[self.model.names[a]] = Fa
+            if Fa > best[0]:
+                best = (Fa, ya, a)
+            for j in range(min(self.n_probes, len(nb))):
+                b = nb[(self.turn_ + j) % len(nb)]
+                Fb, yb = self._probe(b, observation, y_prev, y_before)
+                probed[self.model.names[b]] = Fb
+                self.wins_[b] = self.wins_[b] + 1 if Fb > Fa + self.margin else 0
+                if Fb > best[0]:
+                    best = (Fb, yb, b)
+            self.turn_ += 1
+            y = best[1]
+            if best[1] is not full.y_:
+                full.resume(y, y_prev)
+            switch = [b for b in nb if self.wins_[b] >= self.switch_after]
+            if switch:
+                b = max(switch, key=lambda k: self.wins_[k])
+                self.trackers[b].resume(y, y_prev)
+                self.active_, self.wins_[:] = b, 0
+        self.y_before_, self.y_ = y_prev, y.copy()
+        self.history_.append({"F": None if best[0] is None else float(best[0]), "evaluations": self.evaluations,
+                              "activity": self.activity_, "observed": F is not None, "F_current": F,
+                              "probes": probed})
+        self.activities_.append(self.activity_)
+        return y.copy()

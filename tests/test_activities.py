@@ -1,0 +1,86 @@
+"""Several activities: the activity scenes, one model file holding a GIDRM per activity, and a tracker
+that follows a motion that changes activity."""
+import json
+
+import numpy as np
+import pytest
+
+from tools.cli import main
+
+FPS = "15"
+ACTIVITIES = ["--activity", "walk=walk-straight", "--activity", "jog=jog-straight", "--activity", "stand=stand",
+              "--activity", "turn=turn", "--transitions", "walk:stand,stand:turn,turn:jog,jog:walk"]
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("activities")
+    assert main(["train", *ACTIVITIES, "--fps", FPS, "--seed", "5", "--max-iter", "60",
+                 "--out", str(d / "act.npz"), "--quiet"]) == 0
+    assert main(["generate", "--scene", "mixed", "--fps", FPS, "--resolution", "320x240", "--seed", "0",
+                 "--out", str(d / "mixed"), "--quiet"]) == 0
+    return d
+
+
+def test_mixed_scene_changes_activity_smoothly():
+    from scenes.presets import make_scene
+
+    m = make_scene("mixed", fps=30, seed=1)
+    segs = m.meta["activity_segments"]
+    assert [s["activity"] for s in segs] == ["walk", "stand", "turn", "jog"]
+    assert segs[0]["start"] == 0 and segs[-1]["stop"] == len(m)
+    assert all(a["stop"] == b["start"] for a, b in zip(segs, segs[1:]))
+    speed = np.linalg.norm(np.diff(m.poses[:, :2], axis=0), axis=1) * 30  # mm/s over the floor
+    walk, stand, jog = (slice(s["start"] + 10, s["stop"] - 10) for s in (segs[0], segs[1], segs[3]))
+    assert 1100 < np.median(speed[walk]) < 1500 and np.median(speed[stand]) < 100 and np.median(speed[jog]) > 2500
+    assert speed.max() < 4500  # no jump where the pieces join
+    turn = slice(segs[2]["start"], segs[2]["stop"])
+    assert abs(np.unwrap(m.poses[turn, 3])[-1] - np.unwrap(m.poses[turn, 3])[0]) > np.deg2rad(100)
+    assert np.abs(m.poses[:, :2]).max() < 2000  # inside the 4 m x 4 m capture area
+
+
+def test_an_activity_model_is_one_npz_and_single_models_still_load(workdir, tmp_path):
+    from estimator.activities import ActivityModel, load_model
+    from estimator.gidrm import GIDRM
+
+    model = load_model(workdir / "act.npz")
+    assert isinstance(model, ActivityModel) and model.names == ["walk", "jog", "stand", "turn"]
+    assert [model.names[k] for k in model.neighbours(model.index("stand"))] == ["walk", "turn"]
+    with np.load(workdir / "act.npz", allow_pickle=False) as z:  # plain arrays and a JSON header
+        assert json.loads(str(z["header"]))["format"] == "gidrmbo-activities"
+    y = np.asarray(model.models[1].pose_.training_features_[:3])
+    again = ActivityModel.load(workdir / "act.npz")
+    np.testing.assert_array_equal(again.models[1].pose_.training_features_[:3], y)
+    model.models[0].save(tmp_path / "walk.npz")
+    assert isinstance(load_model(tmp_path / "walk.npz"), GIDRM)
+    (tmp_path / "bad.npz").write_bytes(b"not a model")
+    with pytest.raises(ValueError, match="bad.npz"):
+        load_model(tmp_path / "bad.npz")
+
+
+def test_train_activity_bad_input_is_one_line(workdir, capsys):
+    for argv in (["--activity", "walk"], ["--activity", "walk=walk-loop", "--scene", "walk-loop"],
+                 ["--activity", "walk=walk-loop", "--transitions", "walk:run"]):
+        assert main(["train", *argv, "--out", str(workdir / "x.npz"), "--quiet"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert ("--activity" in err or "--transitions" in err or "run" in err) and "\n" not in err
+    assert not (workdir / "x.npz").exists()
+
+
+def test_the_tracker_switches_within_10_frames_of_each_change(workdir):
+    out = workdir / "run"
+    assert main(["estimate", str(workdir / "mixed"), "--model", str(workdir / "act.npz"), "--backend", "cpu",
+                 "--out", str(out), "--quiet"]) == 0
+    doc = json.loads((out / "run.json").read_text())
+    assert doc["settings"]["activities"] == ["walk", "jog", "stand", "turn"]
+    assert len(doc["activities"]) == len(doc["true_activities"]) == len(doc["errors_mm"])
+    delays = doc["switch_delays"]
+    assert [d["to"] for d in delays] == ["stand", "turn", "jog"]
+    assert all(d["delay"] is not None and d["delay"] <= 10 for d in delays), delays
+    assert doc["activity_accuracy"] >= 0.8
+    # the budget: the current manifold's full search and the probes
+    assert doc["evaluations_per_frame"] <= 1.5 * 149
+    report = workdir / "report"
+    assert main(["report", str(out), "--out", str(report), "--overlay-frames", "2"]) == 0
+    assert (report / "activities.png").stat().st_size > 1000
+    assert "activity right" in (report / "report.md").read_text()
