@@ -9,6 +9,9 @@
         silhouettes  (T, C, H, W)   bool
         depth        (T, C, H, W)   float32  camera z in mm, 0 = background      (optional)
         parts        (T, C, H, W)   uint8    0 = background, i + 1 = part i       (optional)
+        observed     (T, C)         bool     False: the camera saw nothing there (injected datasets)
+        changed      (T, C, H, W)   bool     pixels that differ from the clean rendering (injected
+                                             datasets, tools.inject)
       cameras.json    scenes.cameras.save_cameras format, C cameras at W x H
       metadata.json   format, version, layout version, software version, seed, command line,
                       subject, source, fps, frames, resolution, arrays, chunk, attributions
@@ -55,8 +58,9 @@ def partial_path(out) -> Path:
     return out.with_name(out.name + ".partial")
 
 
-def array_specs(n_frames: int, n_cameras: int, width: int, height: int, depth: bool, parts: bool) -> dict:
-    """name -> (shape, dtype) of the dataset's arrays."""
+def array_specs(n_frames: int, n_cameras: int, width: int, height: int, depth: bool, parts: bool,
+                injected: bool = False) -> dict:
+    """name -> (shape, dtype) of the dataset's arrays (``injected``: with ``observed`` and ``changed``)."""
     T, C = n_frames, n_cameras
     specs = {
         "poses": ((T, layout.STATE_DIM), "float64"),
@@ -68,6 +72,9 @@ def array_specs(n_frames: int, n_cameras: int, width: int, height: int, depth: b
         specs["depth"] = ((T, C, height, width), "float32")
     if parts:
         specs["parts"] = ((T, C, height, width), "uint8")
+    if injected:
+        specs["observed"] = ((T, C), "bool")
+        specs["changed"] = ((T, C, height, width), "bool")
     return specs
 
 
@@ -144,11 +151,13 @@ class DatasetWriter:
 
     ``metadata`` is stored as metadata.json (the writer adds format, arrays and chunking).
     ``key`` is the resume fingerprint (see :func:`fingerprint`): an existing ``DIR.partial`` with the
-    same key is resumed, one with another key is discarded and started afresh.
+    same key is resumed, one with another key is discarded and started afresh. ``injected`` adds the
+    ``observed`` and ``changed`` arrays (tools.inject).
     """
 
     def __init__(self, out, *, n_frames: int, cameras: list[Camera], metadata: dict, key: str,
-                 depth: bool = False, parts: bool = False, chunk: int = 16, overwrite: bool = False):
+                 depth: bool = False, parts: bool = False, chunk: int = 16, overwrite: bool = False,
+                 injected: bool = False):
         self.out = Path(out)
         self.tmp = partial_path(self.out)
         if not 1 <= n_frames <= MAX_FRAMES:
@@ -161,12 +170,12 @@ class DatasetWriter:
         self.notes: list[str] = []  # what was cleaned up or discarded, for the caller to report
         self.lock = atomic.DirLock(self.out).acquire()
         try:
-            self._start(n_frames, cameras, metadata, key, depth, parts, chunk, overwrite, w, h)
+            self._start(n_frames, cameras, metadata, key, depth, parts, chunk, overwrite, w, h, injected)
         except BaseException:
             self.lock.release()
             raise
 
-    def _start(self, n_frames, cameras, metadata, key, depth, parts, chunk, overwrite, w, h) -> None:
+    def _start(self, n_frames, cameras, metadata, key, depth, parts, chunk, overwrite, w, h, injected) -> None:
         import zarr
 
         self.notes += atomic.clean_stale(self.out)
@@ -175,7 +184,7 @@ class DatasetWriter:
         if self.out.exists():
             check_replaceable(self.out)
         self.n_frames, self.chunk, self.cameras = int(n_frames), int(chunk), list(cameras)
-        self.specs = array_specs(self.n_frames, len(cameras), w, h, depth, parts)
+        self.specs = array_specs(self.n_frames, len(cameras), w, h, depth, parts, injected)
         self.key = key
         self.resumed = False
         progress = self._read_progress()
@@ -283,7 +292,8 @@ class DatasetWriter:
 _DIMS = {"poses": ("frame", "dof"), "markers3d": ("frame", "marker", "xyz"),
          "markers2d": ("frame", "camera", "marker", "uv"),
          "silhouettes": ("frame", "camera", "v", "u"), "depth": ("frame", "camera", "v", "u"),
-         "parts": ("frame", "camera", "v", "u")}
+         "parts": ("frame", "camera", "v", "u"), "observed": ("frame", "camera"),
+         "changed": ("frame", "camera", "v", "u")}
 
 
 def chunk_key(name: str, ndim: int, i: int) -> str:
@@ -324,7 +334,7 @@ class Dataset:
         arrays = self.__dict__.get("arrays", {})
         if name in arrays:
             return arrays[name]
-        if name in ("depth", "parts"):
+        if name in ("depth", "parts", "observed", "changed"):
             return None
         raise AttributeError(name)
 
@@ -503,7 +513,8 @@ def open_dataset(path) -> Dataset:
         root = zarr.open_group(zpath, mode="r")
     except (ValueError, TypeError, KeyError, AttributeError, NotImplementedError, RuntimeError) as e:
         raise ValueError(f"{zpath / 'zarr.json'}: not a readable Zarr group ({type(e).__name__})") from None
-    specs = array_specs(meta["frames"], len(cameras), res[0], res[1], "depth" in names, "parts" in names)
+    specs = array_specs(meta["frames"], len(cameras), res[0], res[1], "depth" in names, "parts" in names,
+                        "observed" in names or "changed" in names)
     chunk = meta["chunk_frames"]
     arrays = {}
     for name, (shape, dtype) in specs.items():

@@ -76,14 +76,24 @@ def track(dataset, tracker, start: int, stop: int, skeleton: Skeleton, progress:
 
     The error of a frame is the HumanEva one: the 15 markers of the estimate (forward kinematics with
     the tracker's ``skeleton``) against the dataset's true 3D markers, mean distance in mm.
-    ``occlude(t, masks) -> masks`` may blank or edit the observation of frame t.
+    A view the dataset marks as not observed (``observed`` of an injected dataset, tools.inject) is
+    passed as None, so the scorer leaves it out. ``occlude(t, masks) -> masks`` may blank or edit the
+    observation of frame t.
     """
     truth = np.asarray(dataset.poses[start:stop])
     if init not in INIT_MODES:
         raise ValueError(f"--init: expected one of {', '.join(INIT_MODES)}, got {init!r}")
+    observed = getattr(dataset, "observed", None)
+    observed = None if observed is None else np.asarray(observed[start:stop], bool)
+
+    def view(t: int, masks: list) -> list:
+        """Frame t's observation: the dataset's unobserved views as None, then ``occlude``."""
+        if observed is not None:
+            masks = [m if seen else None for m, seen in zip(masks, observed[t - start])]
+        return occlude(t, masks) if occlude is not None else masks
+
     if init == "auto":
-        first = list(np.asarray(dataset.silhouettes[start]))
-        est = [tracker.start(occlude(start, first) if occlude is not None else first)]
+        est = [tracker.start(view(start, list(np.asarray(dataset.silhouettes[start]))))]
     else:
         tracker.init(truth[0])
         est = [truth[0].copy()]
@@ -94,9 +104,7 @@ def track(dataset, tracker, start: int, stop: int, skeleton: Skeleton, progress:
         if block is None or t >= block_start + len(block):  # one read per READ_BLOCK frames, not per frame
             block_start = t
             block = np.asarray(dataset.silhouettes[t:min(stop, t + READ_BLOCK)])
-        masks = list(block[t - block_start])
-        if occlude is not None:
-            masks = occlude(t, masks)
+        masks = view(t, list(block[t - block_start]))
         before = tracker.evaluations
         est.append(tracker.step(masks))
         evals.append(tracker.evaluations - before)
