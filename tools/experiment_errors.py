@@ -588,42 +588,56 @@ def scorer_bodies(truth: str, choice: str) -> list[str]:
     return list(dict.fromkeys(want))
 
 
+def model_kind(trial: str) -> str:
+    """The model a trial is tracked with: "jog" for jog-*, else "walk"."""
+    return "jog" if trial.startswith("jog") else "walk"
+
+
+def equal_budget(tracker: str) -> dict:
+    """The equal-budget settings of a main run: budget (GIDRMBO's default evaluations per frame) and, for
+    GIDRMBO, its default MBO parameters and fine-tuning counts."""
+    from estimator.mbo import MBOParams
+
+    if tracker == "gidrmbo":
+        return {"budget": default_budget(), "mbo": dataclasses.asdict(MBOParams()), "fine": fine_defaults()}
+    return {"budget": default_budget()}
+
+
+def make_spec(out, kind: str, trial: str, truth: str, scorer: str, tracker: str, seed: int, budget: int,
+              dataset: tuple, models: dict, resolution, backend: str, code: str, mbo: dict | None = None,
+              fine: dict | None = None) -> RunSpec:
+    """The RunSpec of one run on ``dataset`` = (path, sha256 of its poses), in
+    ``out/runs/{dataset}/{scorer}-{w}x{h}-{backend}/{run_name}``; ``models[kind]`` = (path, sha256)."""
+    ds, dsha = dataset
+    mpath, msha = models[model_kind(trial)] if tracker == "gidrmbo" else (None, None)
+    res = tuple(int(v) for v in resolution)
+    path = Path(out) / "runs" / Path(ds).name / f"{scorer}-{res[0]}x{res[1]}-{backend}" / run_name(
+        tracker, budget, seed, mbo, fine)
+    cv_impl = ("make_tracker" if _named_cv() else "motion=cv") if tracker.endswith("-cv") else None
+    return RunSpec(kind, trial, truth, scorer, tracker, int(seed), int(budget), str(ds), str(path), res, backend,
+                   None if mpath is None else str(mpath), msha, mbo, fine, code, cv_impl, dsha)
+
+
 def plan(s: Settings, datasets: dict, models: dict, bodies: list[str], code: str | None = None) -> list[RunSpec]:
     """Every run of the experiment (main runs, then the budget sweep), without duplicates.
 
     ``datasets[(trial, body)]`` = (dataset path, sha256 of its poses); ``models[kind]`` = (path, sha256).
     """
-    out = Path(s.out)
     trackers = s.trackers or available_trackers()
-    from estimator.mbo import MBOParams
-    from estimator.trackers import GIDRMBOTracker
-
-    B = default_budget()
-    f0 = fine_defaults()
     code = code or code_fingerprint()
-    cv_impl = "make_tracker" if _named_cv() else "motion=cv"
     specs: dict[str, RunSpec] = {}
-    res = tuple(int(v) for v in s.resolution)
 
     def add(kind, trial, truth, scorer, tracker, seed, budget, mbo=None, fine=None):
-        ds, dsha = datasets[(trial, truth)]
-        mpath, msha = models["jog" if trial.startswith("jog") else "walk"] if tracker == "gidrmbo" else (None, None)
-        name = run_name(tracker, budget, seed, mbo, fine)
-        path = out / "runs" / Path(ds).name / f"{scorer}-{res[0]}x{res[1]}-{s.backend}" / name
-        spec = RunSpec(kind, trial, truth, scorer, tracker, int(seed), int(budget), str(ds), str(path), res,
-                       s.backend, None if mpath is None else str(mpath), msha, mbo, fine, code,
-                       cv_impl if tracker.endswith("-cv") else None, dsha)
-        specs.setdefault(str(path), spec)
+        spec = make_spec(s.out, kind, trial, truth, scorer, tracker, seed, budget, datasets[(trial, truth)], models,
+                         s.resolution, s.backend, code, mbo, fine)
+        specs.setdefault(spec.path, spec)
 
     for trial in s.trials:
         for truth in bodies:
             for scorer in scorer_bodies(truth, s.scorer_body):
                 for tracker in trackers:
                     for seed in s.seeds:
-                        if tracker == "gidrmbo":
-                            add("main", trial, truth, scorer, tracker, seed, B, dataclasses.asdict(MBOParams()), f0)
-                        else:
-                            add("main", trial, truth, scorer, tracker, seed, B)
+                        add("main", trial, truth, scorer, tracker, seed, **equal_budget(tracker))
     trial, truth = s.budget_case
     if s.budgets and truth in bodies:
         for target in s.budgets:
@@ -637,16 +651,17 @@ def plan(s: Settings, datasets: dict, models: dict, bodies: list[str], code: str
     return list(specs.values())
 
 
-def execute(specs: list[RunSpec], workers: int = 1, progress: bool = True, stale_ok: bool = True) -> dict:
+def execute(specs: list[RunSpec], workers: int = 1, progress: bool = True, stale_ok: bool = True,
+            desc: str = "experiment errors") -> dict:
     """Run every spec that is not done yet (``stale_ok`` False: also those other code made); returns
-    {"computed": n, "skipped": n, "seconds": s}."""
+    {"computed": n, "skipped": n, "seconds": s}. ``desc`` labels the progress bar."""
     from tqdm.auto import tqdm
 
     todo = [sp for sp in specs if not is_done(sp, stale_ok)]
     # group by dataset and scorer so that each process opens them once
     todo.sort(key=lambda sp: (sp.dataset, sp.scorer, sp.tracker, sp.budget, sp.seed))
     t0 = time.perf_counter()
-    bar = tqdm(total=len(specs), initial=len(specs) - len(todo), unit="run", desc="experiment errors",
+    bar = tqdm(total=len(specs), initial=len(specs) - len(todo), unit="run", desc=desc,
                disable=(not progress) or None, file=sys.stderr)
     try:
         if workers <= 1 or len(todo) <= 1:
@@ -910,8 +925,6 @@ def plot_summary(rows: list[dict], trackers: list[str], trials: list[str], path:
 
 def worst_overlays(rows: list[dict], trackers: list[str], path: Path, width: int = 240) -> list[str]:
     """One row per tracker: observed vs estimated silhouettes of its worst frame over all main runs."""
-    from PIL import Image, ImageDraw
-
     from tools.experiments import read_run
     from tools.report import overlay_rows
 
@@ -933,17 +946,28 @@ def worst_overlays(rows: list[dict], trackers: list[str], path: Path, width: int
         s = run["settings"]
         label = (f"{t}: worst frame {best[2]} of {s['trial']} (truth {s['truth_body']}, scorer "
                  f"{s['scorer_body']}, seed {s['seed']}): {best[0]:.0f} mm")
+        images.append(row)
+        labels.append(label)
+    save_labelled_rows(images, labels, path)
+    return labels
+
+
+def save_labelled_rows(rows: list[np.ndarray], labels: list[str], path: Path) -> None:
+    """One PNG of RGB rows (H, W, 3) stacked, each under a white strip with its label (nothing if no rows)."""
+    from PIL import Image, ImageDraw
+
+    if not rows:
+        return
+    images = []
+    for row, label in zip(rows, labels):
         tile = Image.new("RGB", (row.shape[1], 16), (255, 255, 255))
         ImageDraw.Draw(tile).text((4, 2), label, fill=(0, 0, 0))
         images.append(np.concatenate([np.asarray(tile), row], axis=0))
-        labels.append(label)
-    if images:
-        W = max(i.shape[1] for i in images)
-        img = np.concatenate([np.pad(i, ((0, 0), (0, W - i.shape[1]), (0, 0)), constant_values=255)
-                              for i in images], axis=0)
-        with atomic.atomic_file(path, suffix=".png") as tmp:
-            Image.fromarray(img).save(tmp)
-    return labels
+    W = max(i.shape[1] for i in images)
+    img = np.concatenate([np.pad(i, ((0, 0), (0, W - i.shape[1]), (0, 0)), constant_values=255)
+                          for i in images], axis=0)
+    with atomic.atomic_file(path, suffix=".png") as tmp:
+        Image.fromarray(img).save(tmp)
 
 
 # --- the whole experiment -------------------------------------------------------------------------------
