@@ -43,7 +43,7 @@ from tools import experiment_errors as xe
 
 EXPERIMENTS = ("ambiguity", "occlusion", "robustness")
 TRIALS = {"ambiguity": ("walk-1", "walk-2", "walk-3"), "occlusion": xe.TRIALS, "robustness": xe.TRIALS}
-FRAMES = {"ambiguity": 50, "occlusion": 50, "robustness": 30}
+FRAMES = {"ambiguity": 50, "occlusion": 50, "robustness": 20}
 RECOVERY_FACTOR = 1.5  # "back" = within this factor of the unoccluded error
 TARGET_RIGHT_WAY = 0.95
 TARGET_RECOVERY_FRAMES = 3

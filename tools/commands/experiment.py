@@ -50,6 +50,11 @@ def _log(args):
     return (lambda msg: print(msg, file=sys.stderr)) if (args.json or args.quiet) else print
 
 
+def _print_json(doc) -> None:
+    json.dump(doc, sys.stdout, indent=2)
+    sys.stdout.write("\n")
+
+
 def errors(args) -> int:
     from tools import experiment_errors as xe
 
@@ -66,8 +71,7 @@ def errors(args) -> int:
     s = xe.Settings.quick_settings(args.out, **kw) if args.quick else xe.Settings(out=str(args.out), **kw)
     results = xe.run_experiment(s, log=_log(args))
     if args.json:
-        json.dump(xe.table_json(results), sys.stdout, indent=2)
-        sys.stdout.write("\n")
+        _print_json(xe.table_json(results))
     elif not args.quiet:
         t = results["timing_s"]
         print(f"wrote {s.out}/report.html, table.md and results.json: {len(results['rows'])} rows, "
@@ -102,8 +106,7 @@ def stress(args) -> int:
         s = dataclasses.replace(s, strengths={k: s.strengths[k] for k in kinds})
     results = xs.run_stress(s, log=_log(args))
     if args.json:
-        json.dump(xs.table_json(results), sys.stdout, indent=2)
-        sys.stdout.write("\n")
+        _print_json(xs.table_json(results))
     elif not args.quiet:
         t = results["timing_s"]
         for line in results["targets"]:
