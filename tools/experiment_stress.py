@@ -326,11 +326,14 @@ def analyse_ambiguity(ctx: Context) -> dict:
     amb = ctx.conds[1]
     chosen = {t: [f for f in ctx.record(t, amb)["chosen_frames"] if f >= 1] for t in s.trials}
     ious = {t: np.array(ctx.record(t, amb)["iou"]) for t in s.trials}
+    kept = {t: [len(ctx.record(t, amb)["kept_views"][str(f)]) for f in chosen[t]] for t in s.trials}
     rows = []
     for tracker in s.trackers:
         for trial in list(s.trials) + ["all"]:
             trials = s.trials if trial == "all" else (trial,)
-            cell = {"tracker": tracker, "trial": trial, "frames": 0}
+            views = [k for t in trials for k in kept[t]]
+            cell = {"tracker": tracker, "trial": trial, "frames": 0,
+                    "views_kept": float(np.mean(views)) if views else None}
             for cond, tag in ((amb.name, ""), ("clean", "clean_")):
                 right, err, n, worst = 0, [], 0, []
                 for t in trials:
@@ -360,10 +363,11 @@ def analyse_ambiguity(ctx: Context) -> dict:
                "mirror_iou": {"mean": float(iou_all.mean()), "p10": float(np.percentile(iou_all, 10)),
                               "p50": float(np.median(iou_all)), "p90": float(np.percentile(iou_all, 90)),
                               "max": float(iou_all.max())}}
-    head = ["tracker", "trial", "frame-runs", "right way round", "mean mm", "max mm", "clean: right way round",
-            "clean: mean mm"]
-    body = [[r["tracker"], r["trial"], str(r["frames"]), _pct(r["right_way"]), _mm(r["mean_mm"]), _mm(r["max_mm"]),
-             _pct(r["clean_right_way"]), _mm(r["clean_mean_mm"])] for r in rows]
+    head = ["tracker", "trial", "frame-runs", "views kept (mean)", "right way round", "mean mm", "max mm",
+            "clean: right way round", "clean: mean mm"]
+    body = [[r["tracker"], r["trial"], str(r["frames"]), "-" if r["views_kept"] is None else f"{r['views_kept']:.2f}",
+             _pct(r["right_way"]), _mm(r["mean_mm"]), _mm(r["max_mm"]), _pct(r["clean_right_way"]),
+             _mm(r["clean_mean_mm"])] for r in rows]
     tables = [("ambiguous frames: only the views whose mirror IoU is >= "
                f"{s.min_iou:g} are kept ({', '.join(f'{t}: {len(chosen[t])}' for t in s.trials)} frames); 'clean' = "
                "the same frames with every view", xe._fmt_table(head, body))]
