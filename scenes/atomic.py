@@ -2,7 +2,8 @@
 npz files (arrays plus a JSON header) validating before it allocates.
 
 - :func:`atomic_file`, :func:`write_bytes`, :func:`write_text`, :func:`write_json`: a file is
-  written to ``.NAME.tmp-PID`` beside it, then renamed over ``NAME``.
+  written to ``.NAME.tmp-HOST-PID`` beside it, then renamed over ``NAME``; such files of a dead
+  process on this host (a killed writer) are removed by the next writer of ``NAME``.
 - :func:`make_temp_dir`: the tool's temporary folders. Each holds a marker file
   (:data:`TEMP_MARKER`, JSON with the owning pid and host), and nothing without a marker is ever
   deleted: :func:`remove_temp` refuses. :func:`clean_stale` removes the temporaries of a dead owner
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import glob
 import io
 import json
 import os
@@ -35,6 +37,7 @@ from scenes.jsonio import MAX_JSON_BYTES, parse_json
 TEMP_MARKER = ".gidrmbo-temporary"  # file inside each of the tool's temporary folders
 MAX_ARRAY_BYTES = 4 << 30  # 4 GiB: the largest array load_npz reads
 _HOST = socket.gethostname()
+_HOST_TAG = "".join(c if c.isalnum() else "_" for c in _HOST)[:32]  # the host in temporary file names
 
 
 # --- files ------------------------------------------------------------------------------------------
@@ -43,13 +46,26 @@ def atomic_file(path, suffix: str = ""):
     """Yield a temporary path beside ``path`` (``.NAME.tmp-PID`` + ``suffix``, e.g. ".png" for writers
     that pick the format by extension); renamed over ``path`` if the block succeeds, removed if not."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}{suffix}")
+    _remove_dead_temp_files(path)
+    tmp = path.with_name(f".{path.name}.tmp-{_HOST_TAG}-{os.getpid()}{suffix}")
     try:
         yield tmp
         os.replace(tmp, path)
     finally:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
+
+
+def _remove_dead_temp_files(path: Path) -> None:
+    """Remove ``.NAME.tmp-HOST-PID*`` files beside ``path`` left by dead processes of this host."""
+    prefix = f".{path.name}.tmp-{_HOST_TAG}-"
+    if not path.parent.is_dir():
+        return
+    for p in path.parent.glob(glob.escape(prefix) + "*"):
+        digits = p.name[len(prefix):].split(".")[0]
+        if digits.isdigit() and not owner_alive({"pid": int(digits), "host": _HOST}):
+            with contextlib.suppress(FileNotFoundError):
+                p.unlink()
 
 
 def write_bytes(path, data: bytes) -> None:
@@ -136,7 +152,7 @@ def stale_temps(out) -> list[Path]:
     found = []
     if not out.parent.is_dir():
         return found
-    for p in out.parent.glob(f".{out.name}.*"):
+    for p in out.parent.glob(glob.escape(f".{out.name}.") + "*"):
         owner = temp_owner(p) if p.is_dir() else None
         if owner is not None and not owner_alive(owner):
             found.append(p)

@@ -298,3 +298,14 @@ def test_a_run_keeps_its_dataset_absolute_so_report_works_from_anywhere(tmp_path
     assert sorted(p.name for p in out.iterdir()) == ["errors.png", "overlay_run.png", "report.html", "report.md",
                                                      "summary.json"]
     assert sorted(p.name for p in elsewhere.iterdir()) == ["report"]
+
+
+def test_a_killed_writers_temporary_file_is_removed_by_the_next_writer(tmp_path):
+    dead, own = _dead_pid(), atomic.os.getpid()
+    left = tmp_path / f".m.npz.tmp-{atomic._HOST_TAG}-{dead}"
+    writing = tmp_path / f".m.npz.tmp-{atomic._HOST_TAG}-{own}.partial"  # this process's: kept
+    other = tmp_path / ".m.npz.tmp-otherhost-1"  # another host's: kept
+    for p in (left, writing, other):
+        p.write_bytes(b"half a file")
+    Motion(np.zeros((3, 40)), 30.0).save(tmp_path / "m.npz")
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([writing.name, other.name, "m.npz"])

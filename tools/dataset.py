@@ -51,6 +51,7 @@ FORMAT_VERSION = 2  # 2: checksums.json, every chunk stored (also the empty ones
 _MARKERS = len(layout.MARKERS)
 CONTENTS = ("data.zarr", "metadata.json", "cameras.json", "checksums.json")  # what a dataset folder holds
 MAX_SIDE_PX = 8192  # rendered image width / height
+MAX_CHUNK_BYTES = 1 << 30  # 1 GiB: the largest chunk a reader decodes (chunk_frames x one frame)
 
 
 def partial_path(out) -> Path:
@@ -532,6 +533,10 @@ def open_dataset(path) -> Dataset:
         if a_dtype != dtype:
             raise ValueError(f"{zpath}: array '{name}' has dtype {a_dtype}, expected {dtype}")
         want_chunks = (min(chunk, shape[0]),) + shape[1:]
+        chunk_bytes = int(np.prod(want_chunks, dtype=object)) * np.dtype(dtype).itemsize
+        if chunk_bytes > MAX_CHUNK_BYTES:
+            raise ValueError(f"{path / 'metadata.json'}: field 'chunk_frames' {chunk} makes chunks of array '{name}' "
+                             f"{chunk_bytes} bytes, more than the limit {MAX_CHUNK_BYTES}")
         if a_chunks != want_chunks:
             raise ValueError(f"{apath}: array '{name}' has chunks {a_chunks}, expected {want_chunks} "
                              f"(metadata field 'chunk_frames' is {chunk})")

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import fnmatch
 import html
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -224,6 +225,8 @@ def write_report(run_dirs: list, out, overlay_frames: int = 6, video: bool = Fal
                              f"is not frames {a}:{b} of {ds.path} (another dataset, or one written again)")
     out = Path(out)
     with atomic.DirLock(out):
+        for note in atomic.clean_stale(out):
+            print(f"gidrmbo: {note}", file=sys.stderr)
         check_report_replaceable(out)
         tmp = atomic.make_temp_dir(out.parent, f".{out.name}.partial-")
         try:
