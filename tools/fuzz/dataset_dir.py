@@ -20,9 +20,12 @@ def seed_dir(workdir: Path) -> Path:
     """A valid dataset: walk-loop, 8 frames, humaneva3 at 32x24 px, chunks of 4 frames; made once."""
     path = Path(workdir) / "seed_dataset"
     if not path.exists():
-        from tools.generation import generate_dataset
+        from tools.cli import main
 
-        generate_dataset(path, scene="walk-loop", frames=8, resolution=(32, 24), chunk=4, progress=False)
+        rc = main(["generate", "--scene", "walk-loop", "--frames", "8", "--resolution", "32x24", "--chunk", "4",
+                   "--out", str(path), "--quiet"])
+        if rc:
+            raise RuntimeError(f"the seed dataset {path} could not be generated (exit code {rc})")
     return path
 
 
@@ -64,17 +67,18 @@ def _array_of(ds: Path, f: Path) -> str:
 def _rewrite_with(ds: Path, name: str, rng) -> str:
     """Write a non-finite value into array ``name`` (pose or marker) and record the new chunk's
     checksum, as a writer with a bug would: only the value check can catch it."""
-    import zarr
+    import hashlib
 
-    from scenes.atomic import sha256_file
+    import zarr
 
     a = zarr.open_group(ds / "data.zarr", mode="r+")[name]
     idx = tuple(int(rng.integers(s)) for s in a.shape)
     a[idx] = [np.nan, np.inf, -np.inf][int(rng.integers(3))]
-    doc = json.loads((ds / "checksums.json").read_text())
     key = "/".join([name, "c", str(idx[0] // 4)] + ["0"] * (a.ndim - 1))
-    doc["files"][key] = sha256_file(ds / "data.zarr" / key)
-    (ds / "checksums.json").write_text(json.dumps(doc))
+    if (ds / "checksums.json").exists():
+        doc = json.loads((ds / "checksums.json").read_text())
+        doc["files"][key] = hashlib.sha256((ds / "data.zarr" / key).read_bytes()).hexdigest()
+        (ds / "checksums.json").write_text(json.dumps(doc))
     return f"{name}{list(idx)} non-finite (checksum updated)"
 
 
@@ -87,6 +91,8 @@ def cases(rng: np.random.Generator, workdir: Path, n: int) -> Iterator[Case]:
         ds, out = d / "ds", d / "sheet.png"
         shutil.copytree(seed, ds)
         k = int(rng.integers(0, 9))
+        if k == 6 and not (ds / "checksums.json").exists():  # a dataset of format 1 (none): damage a chunk
+            k = 1
         field = None
         if k == 0:
             label, text, field = _metadata(rng, meta_text)

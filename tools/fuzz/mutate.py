@@ -33,14 +33,25 @@ def member_data_range(path: Path, member: str) -> tuple[int, int]:
 
 
 def flip_member_byte(path: Path, member: str, rng: np.random.Generator) -> int:
-    """XOR one byte of ``member``'s compressed data with a random non-zero value (the zip's CRC-32 or
-    the deflate stream then fails for certain); returns the byte's offset."""
+    """XOR one byte of ``member``'s compressed data with a random non-zero value, such that the member
+    no longer decompresses to its old content (a flip in the unused bits after the deflate stream's
+    last code would change nothing: such a byte is drawn again); returns the byte's offset."""
     start, stop = member_data_range(path, member)
-    data = bytearray(Path(path).read_bytes())
-    i = int(rng.integers(start, stop))
-    data[i] ^= int(rng.integers(1, 256))
-    Path(path).write_bytes(bytes(data))
-    return i
+    with zipfile.ZipFile(path) as z:
+        before = z.read(member)
+    original = Path(path).read_bytes()
+    while True:
+        data = bytearray(original)
+        i = int(rng.integers(start, stop))
+        data[i] ^= int(rng.integers(1, 256))
+        Path(path).write_bytes(bytes(data))
+        try:
+            with zipfile.ZipFile(path) as z:
+                same = z.read(member) == before
+        except Exception:  # noqa: BLE001 - any failure to read it back means the flip changed it
+            same = False
+        if not same:
+            return i
 
 
 def npy_bytes(array: np.ndarray | None = None, *, descr: str | None = None, shape: tuple | None = None,
