@@ -309,3 +309,24 @@ def test_a_killed_writers_temporary_file_is_removed_by_the_next_writer(tmp_path)
         p.write_bytes(b"half a file")
     Motion(np.zeros((3, 40)), 30.0).save(tmp_path / "m.npz")
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted([writing.name, other.name, "m.npz"])
+
+
+def test_a_sparse_sub_model_state_is_checked_too(tmp_path):
+    from estimator.gidrm import GIDRM
+    from estimator.sparse_gpdm import SparseGPDM
+    from scenes.presets import make_scene
+
+    m = GIDRM(max_iter=2).fit(make_scene("walk-loop", frames=60, fps=30.0))
+    g = m.pose_.gpdm_
+    seqs = np.split(g.Y_ + g.mean_, np.cumsum(g.lengths_)[:-1])
+    m.pose_.gpdm_ = SparseGPDM(q=3, max_iter=0, n_inducing=10, cyclic=True).fit(seqs)
+    p = tmp_path / "sparse.npz"
+    m.save(p)
+    assert GIDRM.load(p).pose_.gpdm_.kind == "sparse"
+    with np.load(p) as z:
+        arrays = {k: z[k] for k in z.files}
+    for key, bad, match in (("pose.gpdm.Z", arrays["pose.gpdm.Z"][:, :2], "has shape"),
+                            ("pose.gpdm.inducing_index", arrays["pose.gpdm.inducing_index"] + 10**6, "must hold frame indices")):
+        np.savez(p, **{**arrays, key: bad})
+        with pytest.raises(ValueError, match=f"array '{key}' {match}"):
+            GIDRM.load(p)
