@@ -564,9 +564,11 @@ def load_dataset(path) -> Dataset:
     return open_dataset(path).load()
 
 
-def verify_dataset(path) -> tuple[int, list[str]]:
+def verify_dataset(path) -> tuple[int, list[str], bool]:
     """Check every file of dataset ``path``: each chunk of each array present, matching the checksum
-    recorded when it was written, and decodable. Returns (files checked, one line per problem)."""
+    recorded when it was written, and decodable. Returns (files checked, one line per problem,
+    whether checksums were recorded: datasets of format version 1 have none, their chunks are only
+    decoded)."""
     path = Path(path)
     meta = _read_meta(path)  # a folder that is not a dataset at all: one ValueError
     problems: list[str] = []
@@ -591,7 +593,7 @@ def verify_dataset(path) -> tuple[int, list[str]]:
     except (ValueError, FileNotFoundError) as e:
         if not problems:
             problems.append(str(e))
-        return checked, problems
+        return checked, problems, sums is not None
     for name, arr in ds.arrays.items():
         n_chunks = -(-arr.shape[0] // arr.chunk)
         for i in range(n_chunks):
@@ -607,4 +609,4 @@ def verify_dataset(path) -> tuple[int, list[str]]:
                 arr[i * arr.chunk:(i + 1) * arr.chunk]
             except ValueError as e:
                 problems.append(str(e).split("; run")[0])
-    return checked, problems
+    return checked, problems, sums is not None

@@ -7,13 +7,16 @@ import sys
 def verify(args) -> int:
     from tools.dataset import verify_dataset
 
-    checked, problems = verify_dataset(args.dataset)
+    checked, problems, with_checksums = verify_dataset(args.dataset)
     for p in problems:
         print(p)
     if problems:
         print(f"gidrmbo verify: {args.dataset}: {len(problems)} problem(s) in {checked} files checked", file=sys.stderr)
         return 1
-    print(f"{args.dataset}: {checked} files checked, all present and matching their checksums")
+    if with_checksums:
+        print(f"{args.dataset}: {checked} files checked, all present and matching their checksums")
+    else:
+        print(f"{args.dataset}: {checked} chunks decoded; no checksums recorded (dataset format version 1)")
     return 0
 
 
