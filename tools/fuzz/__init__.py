@@ -204,11 +204,17 @@ def run_family(module, n: int, seed: int = 0, workdir: Path | None = None, time_
 
 
 def tally(results: list[Result]) -> dict:
-    """family -> outcome -> count (every outcome listed, zeros included)."""
+    """family -> outcome -> count (every outcome listed, zeros included), with the total and the mean
+    and longest seconds of one case."""
     table: dict = {}
+    secs: dict = {}
     for r in results:
         table.setdefault(r.family, Counter())[r.outcome] += 1
-    return {fam: {o: int(c[o]) for o in OUTCOMES} | {"total": int(sum(c.values()))} for fam, c in table.items()}
+        secs.setdefault(r.family, []).append(r.seconds)
+    return {fam: {o: int(c[o]) for o in OUTCOMES} | {"total": int(sum(c.values())),
+                                                     "mean_s": round(float(np.mean(secs[fam])), 4),
+                                                     "max_s": round(float(np.max(secs[fam])), 3)}
+            for fam, c in table.items()}
 
 
 def as_dict(result: Result) -> dict:

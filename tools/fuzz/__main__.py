@@ -37,7 +37,7 @@ def main(argv=None) -> int:
                 shown[r.family].append(fuzz.as_dict(r))
         print(json.dumps({"n": args.n, "seed": args.seed, "table": table, "not_clean": shown}, indent=2))
     else:
-        cols = fuzz.OUTCOMES + ("total",)
+        cols = fuzz.OUTCOMES + ("total", "mean_s", "max_s")
         print(f"{'family':<12}" + "".join(f"{c:>14}" for c in cols))
         for fam, row in table.items():
             print(f"{fam:<12}" + "".join(f"{row[c]:>14}" for c in cols))
