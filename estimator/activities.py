@@ -14,9 +14,6 @@
 """
 from __future__ import annotations
 
-import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +22,7 @@ from estimator.gidrm import FORMAT as GIDRM_FORMAT
 from estimator.gidrm import GIDRM
 from estimator.mbo import MBOParams
 from estimator.trackers import GIDRMBOTracker
-from scenes import layout
+from scenes import atomic, layout
 
 FORMAT = "gidrmbo-activities"
 FORMAT_VERSION = 1
@@ -77,16 +74,10 @@ class ActivityModel:
         header = {"format": FORMAT, "format_version": FORMAT_VERSION, "layout_version": layout.LAYOUT_VERSION,
                   "activities": self.names, "transitions": [list(t) for t in self.transitions], "models": {}}
         arrays = {}
-        with tempfile.TemporaryDirectory() as d:
-            for name, m in zip(self.names, self.models):
-                f = Path(d) / "m.npz"
-                m.save(f)
-                with np.load(f, allow_pickle=False) as z:
-                    header["models"][name] = json.loads(str(z["header"]))
-                    arrays.update({f"{name}/{k}": z[k] for k in z.files if k != "header"})
-        tmp = path.with_name(path.name + ".tmp.npz")
-        np.savez_compressed(tmp, header=np.array(json.dumps(header)), **arrays)
-        os.replace(tmp, path)
+        for name, m in zip(self.names, self.models):
+            header["models"][name], sub = m.saved_state()
+            arrays.update({f"{name}/{k}": v for k, v in sub.items()})
+        atomic.save_npz(path, header, arrays)
 
     @classmethod
     def load(cls, path) -> "ActivityModel":
@@ -96,35 +87,28 @@ class ActivityModel:
         if header.get("format_version") != FORMAT_VERSION:
             raise ValueError(f"{path}: header field 'format_version' is {header.get('format_version')!r}, "
                              f"expected {FORMAT_VERSION}")
+        names, models_meta = header.get("activities"), header.get("models")
+        if not (isinstance(names, list) and names and all(isinstance(n, str) for n in names)
+                and isinstance(models_meta, dict) and all(isinstance(models_meta.get(n), dict) for n in names)):
+            raise ValueError(f"{path}: header fields 'activities' (names) and 'models' (one header each) disagree")
+        transitions = header.get("transitions", [])
+        if not (isinstance(transitions, list) and all(isinstance(t, list) and len(t) == 2 for t in transitions)):
+            raise ValueError(f"{path}: header field 'transitions' must be a list of [from, to] activity names")
+        models = {}
+        for name in names:
+            sub = {k[len(name) + 1:]: v for k, v in arrays.items() if k.startswith(name + "/")}
+            models[name] = GIDRM.from_saved_state(models_meta[name], sub, f"{path}: activity {name!r}")
+        unused = sorted(k for k in arrays if k.split("/")[0] not in names)
+        if unused:
+            raise ValueError(f"{path}: array '{unused[0]}' belongs to no activity of header field 'activities'")
         try:
-            models = {}
-            with tempfile.TemporaryDirectory() as d:
-                for name in header["activities"]:
-                    f = Path(d) / "m.npz"
-                    sub = {k[len(name) + 1:]: v for k, v in arrays.items() if k.startswith(name + "/")}
-                    np.savez(f, header=np.array(json.dumps(header["models"][name])), **sub)
-                    try:
-                        models[name] = GIDRM.load(f)
-                    except ValueError as e:  # name the activity, not the temporary file
-                        raise ValueError(f"{path}: activity {name!r}: {str(e).split(': ', 1)[-1]}") from None
-            return cls(models, [tuple(t) for t in header["transitions"]])
-        except (KeyError, TypeError) as e:
-            raise ValueError(f"{path}: activity model is missing field {e.args[0]!r}") from None
+            return cls(models, [tuple(t) for t in transitions])
+        except (KeyError, TypeError, ValueError) as e:
+            raise ValueError(f"{path}: header field 'transitions': {str(e).splitlines()[0][:120]}") from None
 
 
 def _read(path) -> tuple[dict, dict]:
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"{path}: no such model file")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            header = json.loads(str(z["header"]))
-            arrays = {k: z[k] for k in z.files if k != "header"}
-    except (KeyError, ValueError, OSError, json.JSONDecodeError) as e:
-        raise ValueError(f"{path}: not a gidrmbo model npz (needs a JSON 'header' array; {type(e).__name__})") from None
-    if not isinstance(header, dict):
-        raise ValueError(f"{path}: header is not a JSON object")
-    return header, arrays
+    return atomic.load_npz(path, "model")
 
 
 def load_model(path):

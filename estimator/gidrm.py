@@ -354,6 +354,10 @@ class GIDRM:
     # --- one-file save / load -------------------------------------------------------------------
     def save(self, path) -> None:
         """Write the fitted model to one .npz (JSON header + arrays, no pickle); atomic replace."""
+        atomic.save_npz(path, *self.saved_state())
+
+    def saved_state(self) -> tuple[dict, dict]:
+        """(JSON header, arrays) of the fitted model, as :meth:`save` writes them."""
         self._check()
         header = {"format": FORMAT, "format_version": FORMAT_VERSION, "layout_version": layout.LAYOUT_VERSION,
                   "params": self.get_params(), "training": self.training_, "fps": self.fps_,
@@ -363,7 +367,7 @@ class GIDRM:
             meta, arr = getattr(self, f"{name}_").get_state(name)
             header["sub"][name] = meta
             arrays.update(arr)
-        atomic.save_npz(path, header, arrays)
+        return header, arrays
 
     @classmethod
     def load(cls, path) -> "GIDRM":
@@ -371,6 +375,12 @@ class GIDRM:
         (consistent across arrays), finiteness and range are checked first (:func:`check_state`)."""
         path = Path(path)
         header, arrays = atomic.load_npz(path, "GIDRM model", max_bytes=MAX_MODEL_ARRAY_BYTES)
+        return cls.from_saved_state(header, arrays, str(path))
+
+    @classmethod
+    def from_saved_state(cls, header: dict, arrays: dict, where: str) -> "GIDRM":
+        """The model of a (header, arrays) pair of :meth:`saved_state`, checked first; errors name ``where``."""
+        path = where
         fmt = header.get("format")
         if fmt != FORMAT:
             raise ValueError(f"{path}: header field 'format' is {fmt!r}, expected {FORMAT!r} "
@@ -381,7 +391,7 @@ class GIDRM:
         if header.get("format_version") != FORMAT_VERSION:
             raise ValueError(f"{path}: header field 'format_version' is {header.get('format_version')!r}, expected "
                              f"{FORMAT_VERSION}"[:300])
-        check_state(header, arrays, str(path))
+        check_state(header, arrays, where)
         try:
             m = cls(**{"root": "absolute", **header["params"]})  # models from before the relative root
             m.training_ = header["training"]

@@ -215,6 +215,7 @@ def test_nan_in_markers3d_is_refused_at_open(tmp_path):
 
 # --- loaders: truncated containers, huge numbers, deep nesting, memory --------------------------------
 def test_truncated_motion_and_model_files_are_one_line(tmp_path):
+    from estimator.activities import load_model
     from estimator.gidrm import GIDRM
 
     p = tmp_path / "m.npz"
@@ -222,7 +223,7 @@ def test_truncated_motion_and_model_files_are_one_line(tmp_path):
     data = p.read_bytes()
     for cut in (0, 10, len(data) // 2, len(data) - 1):
         p.write_bytes(data[:cut])
-        for load in (Motion.load, GIDRM.load):
+        for load in (Motion.load, GIDRM.load, load_model):
             with pytest.raises(ValueError) as e:
                 load(p)
             assert str(p) in str(e.value) and "\n" not in str(e.value)
