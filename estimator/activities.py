@@ -128,15 +128,18 @@ class MultiActivityTracker:
 
     ``model``: an :class:`ActivityModel`; ``probes``: neighbours probed per frame (taken in turn);
     ``probe_params``: their search (:data:`PROBE_PARAMS`, 24 evaluations each); ``margin`` (F units) and
-    ``switch_after`` (probes in a row) the switching rule; ``tracker_opts`` go to every activity's full
+    ``switch_after`` (probes in a row) the switching rule. For ``settle`` frames after a (re-)start, whose
+    activity comes from one frame's silhouettes, every other activity is probed each frame and one win
+    switches. ``tracker_opts`` go to every activity's full
     :class:`GIDRMBOTracker`. Interface of every tracker (``init``, ``step``, ``evaluations``, ``history_``)
     plus ``resume(y, y_before=None, activity=None)``, ``models`` and ``activities_``.
     """
 
     def __init__(self, model: ActivityModel, scorer, seed: int = 0, fps: float | None = None, probes: int = 1,
                  probe_params: MBOParams = PROBE_PARAMS, margin: float = 0.5, switch_after: int = 2,
-                 **tracker_opts):
+                 settle: int = 5, **tracker_opts):
         self.model, self.scorer, self.seed = model, scorer, seed
+        self.settle = int(settle)
         self.models = model.models
         self.n_probes, self.margin, self.switch_after = int(probes), float(margin), int(switch_after)
         if self.n_probes < 0 or self.switch_after < 1:
@@ -179,7 +182,7 @@ class MultiActivityTracker:
         self.active_ = self.nearest_activity(self.y_)
         self.activities_ = [self.activity_]  # frame 0's
         self.wins_ = np.zeros(len(self.models), int)
-        self.turn_ = 0
+        self.turn_, self.settling_ = 0, 0
 
     def resume(self, y, y_before=None, activity: int | None = None) -> None:
         """Go on from ``y`` (a re-start) in ``activity`` (index; default the nearest by pose)."""
@@ -187,6 +190,7 @@ class MultiActivityTracker:
         self.trackers[self.active_].resume(y, y_before)
         self.y_, self.y_before_ = np.asarray(y, dtype=np.float64).copy(), y_before
         self.wins_[:] = 0
+        self.settling_ = self.settle
         self.activities_[-1] = self.activity_  # the belief of the frame it re-started at
 
     def _probe(self, k: int, observation, y_prev, y_before) -> tuple[float, np.ndarray]:
@@ -203,13 +207,16 @@ class MultiActivityTracker:
         y = full.step(observation)
         F = full.history_[-1].get("F")
         best, probed = (F, y, a), {}
-        nb = self.model.neighbours(a)
-        if F is not None and nb and self.n_probes:  # observed: the current manifold's probe against its neighbours'
+        settling = self.settling_ > 0
+        nb = [k for k in range(len(self.models)) if k != a] if settling else self.model.neighbours(a)
+        n_probes, switch_after = (len(nb), 1) if settling else (self.n_probes, self.switch_after)
+        self.settling_ = max(0, self.settling_ - 1)
+        if F is not None and nb and n_probes:  # observed: the current manifold's probe against its neighbours'
             Fa, ya = self._probe(a, observation, y_prev, y_before)
             probed[self.model.names[a]] = Fa
             if Fa > best[0]:
                 best = (Fa, ya, a)
-            for j in range(min(self.n_probes, len(nb))):
+            for j in range(min(n_probes, len(nb))):
                 b = nb[(self.turn_ + j) % len(nb)]
                 Fb, yb = self._probe(b, observation, y_prev, y_before)
                 probed[self.model.names[b]] = Fb
@@ -220,7 +227,7 @@ class MultiActivityTracker:
             y = best[1]
             if best[1] is not full.y_:
                 full.resume(y, y_prev)
-            switch = [b for b in nb if self.wins_[b] >= self.switch_after]
+            switch = [b for b in nb if self.wins_[b] >= switch_after]
             if switch:
                 b = max(switch, key=lambda k: self.wins_[k])
                 self.trackers[b].resume(y, y_prev)

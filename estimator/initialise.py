@@ -94,12 +94,13 @@ def training_poses(model) -> np.ndarray:
 @dataclass(frozen=True)
 class StartParams:
     """The global search's settings. Cost: ``headings`` x at most ``phases`` training frames (evenly spaced,
-    split evenly over the models) candidates, then the ``keep`` best and their mirrors (2 keep), then
-    ``rounds`` x ``samples`` steps for each of those 2 keep starts (12 x 40 + 6 + 288 = 774)."""
+    split evenly over the models) candidates, then the ``keep`` best (at least one per model) and their
+    mirrors, then ``rounds`` x ``samples`` steps for each of those starts (one model: 12 x 40 + 6 + 288 =
+    774; four: 12 x 40 + 8 + 384 = 872)."""
 
     headings: int = 12  # evenly spaced headings tried
     phases: int = 40  # at most this many training frames (gait phases) in all, split evenly over the models
-    keep: int = 3  # best candidates refined (each also mirrored left/right)
+    keep: int = 3  # best candidates refined (each also mirrored), split over the models (at least 1 each)
     rounds: int = 4  # refinement rounds
     samples: int = 12  # Gaussian steps per start per round
     sigma_xy_mm: float = 60.0  # refinement step sizes (halved each round)
@@ -110,10 +111,14 @@ class StartParams:
     def phases_per_model(self, n_models: int) -> int:
         return max(1, self.phases // max(1, n_models))
 
+    def keep_per_model(self, n_models: int) -> int:
+        return max(1, self.keep // max(1, n_models))
+
     def evaluations(self, models) -> int:
         """Objective evaluations of one start over ``models`` (GIDRMs)."""
         n = sum(min(len(m.pose_.X_), self.phases_per_model(len(models))) for m in models) * self.headings
-        return int(n + 2 * self.keep * (1 + self.rounds * self.samples))
+        kept = self.keep_per_model(len(models)) * len(models)
+        return int(n + 2 * kept * (1 + self.rounds * self.samples))
 
 
 @dataclass
@@ -133,8 +138,8 @@ def global_search(score, models, masks, cameras, pelvis_height_mm: float, params
 
     ``score(Y) -> F`` (n,) scores poses (n, 40) against the observed masks; ``models``: GIDRMs (one per
     activity). The place comes from :func:`root_from_silhouettes`; every training frame of every model
-    (its joint angles, pitch and roll) is tried at every heading; the ``keep`` best and their left/right
-    mirrors are refined by ``rounds`` rounds of Gaussian steps of place, height, heading and joint angles,
+    (its joint angles, pitch and roll) is tried at every heading; the ``keep`` best (at least each model's
+    best) and their left/right mirrors are refined by ``rounds`` rounds of Gaussian steps of place, height, heading and joint angles,
     each round halving the steps (the best of all is returned). None with fewer than two views seen.
     """
     rng = np.random.default_rng(0) if rng is None else rng
@@ -155,7 +160,11 @@ def global_search(score, models, masks, cameras, pelvis_height_mm: float, params
     C, owner = np.vstack(cands), np.concatenate(owner)
     F = np.asarray(score(C), dtype=np.float64)
     evals = len(C)
-    best = np.argsort(-F)[:params.keep]
+    # the best `keep` candidates, or with several models each model's best: one frame cannot tell a walk's
+    # mid-swing from standing, so every activity goes into the refinement and is judged after it
+    per_model = params.keep_per_model(len(models))
+    best = np.concatenate([np.flatnonzero(owner == k)[np.argsort(-F[owner == k])[:per_model]]
+                           for k in range(len(models))])
     starts = np.vstack([C[best], layout.mirror(C[best])])
     start_owner = np.concatenate([owner[best], owner[best]])
     Fs = np.asarray(score(starts), dtype=np.float64)
