@@ -12,7 +12,7 @@ Scenes (registered in :mod:`scenes.presets`; ``seed`` varies each reproducibly):
 - ``turn``: turning on the spot (80-120 deg/s, to the left, then to the right), stepping in place with
   the walk's joint curves at a 0.3 m/s stride and 0.85 strides/s.
 - ``mixed``: walks (1.3 m/s), slows to a stop within 0.5 s (about a step), stands, turns on the spot by about half a
-  turn and jogs away (3 m/s), 6.2 s in all, from the procedural gaits of :mod:`scenes.gait`.
+  turn and jogs away (3 m/s), 5.9 s in all, from the procedural gaits of :mod:`scenes.gait`.
 - ``mixed-real``: real walking (the walk-2 window of long walk 1, 1.6 s), real jogging (the jog cycle
   of jog-1, 0.9 s) and real walking again (1.2 s), cut from the development takes. The walk windows are
   inside walk-2's and the jog inside jog-1's, so they are disjoint from every training window.
@@ -160,7 +160,7 @@ def activity_labels(meta: dict, n: int) -> list[str] | None:
 
 
 def mixed_motion(frames: int | None = None, fps: float = 60.0, subject: str = "S1", seed: int = 0) -> Motion:
-    """Walk, slow to a stop, stand, turn on the spot, jog away (6.2 s); see the module docstring."""
+    """Walk, slow to a stop, stand, turn on the spot, jog away (5.9 s); see the module docstring."""
     rng = np.random.default_rng(seed)
     walk = _line_motion("walk", 2.0, fps, subject, rng)
     stand = stand_motion(int(round(2.0 * fps)), fps, subject, seed)
@@ -205,6 +205,6 @@ SCENES = {
     "jog-straight": (straight_motion("jog"), "jogging (~3 m/s) along a straight line (4 s by default)"),
     "stand": (stand_motion, "standing still with a slow sway (two sway periods, 6-10 s, by default)"),
     "turn": (turn_motion, "turning on the spot, stepping in place (3 s by default)"),
-    "mixed": (mixed_motion, "walks, slows to a stop, stands, turns on the spot and jogs away (6.2 s, procedural)"),
+    "mixed": (mixed_motion, "walks, slows to a stop, stands, turns on the spot and jogs away (5.9 s, procedural)"),
     "mixed-real": (mixed_real_motion, "real walking, jogging, walking again cut from the development takes (3.3 s)"),
 }
