@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from estimator import rootmotion
+from scenes import rootmotion
 from estimator.backmap import OLSBackMap
 from estimator.gpdm import GPDM
 from estimator.sparse_gpdm import gpdm_from_state, make_gpdm
@@ -70,7 +70,7 @@ def root_from_features(F: np.ndarray, lever_mm: float) -> np.ndarray:
     return np.column_stack([F[:, 0:3], np.arctan2(F[:, 4], F[:, 3]), F[:, 5] / lever_mm, F[:, 6] / lever_mm])
 
 
-# relative root: root-motion vectors (estimator.rootmotion) weighted so that each feature is a length in
+# relative root: root-motion vectors (scenes.rootmotion) weighted so that each feature is a length in
 # pelvis heights moved in REL_TAU_S: velocities x tau, angles x REL_LEVER (one radian of yaw rate, pitch or
 # roll moves a body point about one pelvis height per radian)
 REL_TAU_S = 1.0 / 30.0
@@ -98,7 +98,7 @@ class SubVectorModel:
 
     @property
     def relative(self) -> bool:
-        """True for a relative root: its values are root-motion vectors (estimator.rootmotion), not places."""
+        """True for a relative root: its values are root-motion vectors (scenes.rootmotion), not places."""
         return self.mode == "relative"
 
     @property
@@ -245,7 +245,7 @@ class GIDRM:
     about 1 for both), or "none" / "pose" / "root" / "both" to force it. Closing a window that is not whole
     cycles ties different poses together and breaks the back-mapping, hence the check.
     ``noise_floor`` see :class:`GPDM`; ``seed``; ``verbose`` shows tqdm bars.
-    ``root``: "relative" (default) models the root as motion (:mod:`estimator.rootmotion`: velocity in
+    ``root``: "relative" (default) models the root as motion (:mod:`scenes.rootmotion`: velocity in
     the heading frame, vertical velocity, yaw rate, pitch, roll, lengths in pelvis heights), so the model does not
     depend on where the person walks or which way they head; "absolute" is the paper's root (position and
     heading in the world), which only tracks a test motion that retraces the training path.

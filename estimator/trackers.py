@@ -16,7 +16,8 @@ from abc import ABC, abstractmethod
 
 import numpy as np
 
-from estimator import resampling, rootmotion
+from estimator import resampling
+from scenes import rootmotion
 from estimator.mbo import MBOParams, mbo_search
 from scenes import layout
 
@@ -94,7 +95,7 @@ class GIDRMBOTracker(_Tracker):
 
     ``h_bar`` fine-tuning samples from ``N(y*, diag(sigma_fine^2))`` (eq. 23).
 
-    With a relative root (the model's default, :mod:`estimator.rootmotion`) the root search runs over
+    With a relative root (the model's default, :mod:`scenes.rootmotion`) the root search runs over
     root *motion*: a latent point maps to the step from the previous estimate (velocity in its heading
     frame, vertical velocity, yaw rate, pitch, roll), integrated over ``1 / fps`` s (``fps``: the data's frame rate,
     default the model's) for the scorer body's pelvis height. The search starts from the latent of the
@@ -286,7 +287,7 @@ class ParticleFilter(_Tracker):
 
 TRACKERS = {"gidrmbo": GIDRMBOTracker, "pf": ParticleFilter}
 MOTION_MODELS = ("rw", "cv")
-ROOT_Z_SIGMA = 10.0  # mm: the root-only correction's height step (see estimator.rootmotion)
+ROOT_Z_SIGMA = 10.0  # mm: the root-only correction's height step (see scenes.rootmotion)
 TRACKER_NAMES = ("gidrmbo", "pf", "apf", "gpf", "pf-cv", "apf-cv", "gpf-cv")  # -cv: constant velocity
 
 

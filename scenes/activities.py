@@ -19,7 +19,7 @@ Scenes (registered in :mod:`scenes.presets`; ``seed`` varies each reproducibly):
 
 The paths are about 4 m long, what the 4 m x 4 m capture area holds.
 
-Pieces are joined by :func:`stitch`: each piece's root becomes root motion (:mod:`estimator.rootmotion`'s
+Pieces are joined by :func:`stitch`: each piece's root becomes root motion (:mod:`scenes.rootmotion`'s
 representation: velocity in the heading frame, yaw rate ...), consecutive pieces overlap by a blend time
 over which the root motion and the joint angles are cross-faded linearly, and the root path is integrated
 back and centred on the capture area. The cross-fades make foot slide (this is a test scene, not a
@@ -113,7 +113,7 @@ def stitch(pieces, blends_s, fps: float, subject: str, source: str, meta: dict |
     bounding box centred on the origin.
     ``meta['activity_segments']``: [{'activity', 'start', 'stop'}, ...] frame ranges, split at the middle
     of each cross-fade."""
-    from estimator.rootmotion import integrate_sequence, root_motion
+    from scenes.rootmotion import integrate_sequence, root_motion
 
     if len(blends_s) != len(pieces) - 1:
         raise ValueError(f"stitch: expected {len(pieces) - 1} blend times for {len(pieces)} pieces, got {len(blends_s)}")

@@ -1,11 +1,11 @@
-"""The relative root (estimator.rootmotion): exact inverse, invariance to where the person walks and which
+"""The relative root (scenes.rootmotion): exact inverse, invariance to where the person walks and which
 way they head, in the model and in tracking; and the baselines' constant-velocity motion model."""
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from estimator import rootmotion
+from scenes import rootmotion
 from estimator.gidrm import GIDRM
 from scenes import layout
 from tests.test_gidrm import synth_walk

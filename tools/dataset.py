@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -610,3 +611,12 @@ def verify_dataset(path) -> tuple[int, list[str], bool]:
             except ValueError as e:
                 problems.append(str(e).split("; run")[0])
     return checked, problems, sums is not None
+
+
+def report_start(writer: DatasetWriter) -> None:
+    """Tell on stderr what the writer cleaned up and how much of a resumed dataset is done."""
+    for note in writer.notes:
+        print(f"generate: {note}", file=sys.stderr)
+    done = writer.n_frames - sum(b - a for a, b in writer.pending())
+    if writer.resumed and done:
+        print(f"resuming {writer.tmp}: {done} of {writer.n_frames} frames already written", file=sys.stderr)

@@ -8,7 +8,6 @@ in this process or on Dask workers (tools.parallel); the one entry of `gidrmbo g
 from __future__ import annotations
 
 import datetime as _dt
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -138,7 +137,7 @@ def _generate_here(out, Y, body, skeleton, rig, metadata, key, depth, parts, chu
     try:
         with ds_mod.DatasetWriter(out, n_frames=len(Y), cameras=rig, metadata=metadata, key=key, depth=depth,
                                   parts=parts, chunk=chunk, overwrite=overwrite) as writer:
-            report_start(writer)
+            ds_mod.report_start(writer)
             pending = writer.pending()
             with tqdm(total=len(Y), initial=len(Y) - sum(b - a for a, b in pending), unit="frame", desc="generate",
                       disable=(not progress) or None) as bar:
@@ -148,15 +147,6 @@ def _generate_here(out, Y, body, skeleton, rig, metadata, key, depth, parts, chu
             writer.commit()
     finally:
         renderer.release()
-
-
-def report_start(writer: ds_mod.DatasetWriter) -> None:
-    """Tell on stderr what the writer cleaned up and how much of a resumed dataset is done."""
-    for note in writer.notes:
-        print(f"generate: {note}", file=sys.stderr)
-    done = writer.n_frames - sum(b - a for a, b in writer.pending())
-    if writer.resumed and done:
-        print(f"resuming {writer.tmp}: {done} of {writer.n_frames} frames already written", file=sys.stderr)
 
 
 def _jsonable(obj):

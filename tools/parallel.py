@@ -219,8 +219,6 @@ def generate_parallel(out, poses: np.ndarray, *, subject: str, cameras: list[Cam
         with ds_mod.DatasetWriter(out, n_frames=len(poses), cameras=cameras, metadata=metadata, key=key,
                                   depth=depth, parts=parts, chunk=chunk, overwrite=overwrite) as writer:
             if progress:
-                from tools.generation import report_start
-
-                report_start(writer)
+                ds_mod.report_start(writer)
             fill_parallel(writer, job, poses, cl, progress=progress)
             return writer.commit()
