@@ -8,11 +8,15 @@ the same :class:`render.Scorer` objective F (eq. 1) so that comparisons run at a
   the root sub-vector, then of the pose sub-vector (the root already updated, spec **[reading]**),
   then a small Gaussian fine-tuning in the full 40-d space (eq. 23).
 - :class:`ParticleFilter`: the bootstrap (SIR) baseline with Gaussian random-walk dynamics and the
-  likelihood ``exp(F / T)``.
+  likelihood ``exp(F / T)``; :class:`AnnealedParticleFilter` and :class:`GaussianParticleFilter`.
+
+:data:`TRACKERS` names every tracker a command line can ask for (the baselines also with a
+constant-velocity motion model, ``-cv``); :func:`make_tracker` builds one at an evaluation budget.
 """
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -285,10 +289,8 @@ class ParticleFilter(_Tracker):
         return y.copy()
 
 
-TRACKERS = {"gidrmbo": GIDRMBOTracker, "pf": ParticleFilter}
 MOTION_MODELS = ("rw", "cv")
 ROOT_Z_SIGMA = 10.0  # mm: the root-only correction's height step (see scenes.rootmotion)
-TRACKER_NAMES = ("gidrmbo", "pf", "apf", "gpf", "pf-cv", "apf-cv", "gpf-cv")  # -cv: constant velocity
 
 
 def _set_motion(tracker, motion: str, velocity_gain: float, velocity_dofs: str = "all") -> None:
@@ -547,4 +549,62 @@ class GaussianParticleFilter(_Tracker):
         return mu.copy()
 
 
-TRACKERS.update({"apf": AnnealedParticleFilter, "gpf": GaussianParticleFilter})
+
+# --- the registry: every tracker a command line can name ------------------------------------------------
+@dataclass(frozen=True)
+class TrackerKind:
+    """A tracker by name: its class, the constructor options the name implies, one line of help."""
+
+    name: str
+    cls: type
+    help: str
+    options: dict = field(default_factory=dict)
+
+
+# constant velocity of the root (place and heading) at gain 0.5: measured on walk-1 and walk-3 (PF, seed 0)
+# against 1.0 of every DOF (278 / - mm: joint velocities of noisy estimates overshoot), 0.3 of every DOF
+# (120 / 92), 1.0 of the root (120 / 113) and 0.5 of the root (129 / 90); the random walk 115 / -
+CONSTANT_VELOCITY = {"motion": "cv", "velocity_dofs": "root", "velocity_gain": 0.5}
+_CV_HELP = ", constant velocity of the root (gain 0.5) instead of the random walk"
+TRACKERS: dict[str, TrackerKind] = {k.name: k for k in (
+    TrackerKind("gidrmbo", GIDRMBOTracker, "GIDRMBO, the paper's method (needs a GIDRM or activity model)"),
+    TrackerKind("pf", ParticleFilter, "bootstrap particle filter, Gaussian random walk"),
+    TrackerKind("apf", AnnealedParticleFilter, "annealed particle filter (5 layers), Gaussian random walk"),
+    TrackerKind("gpf", GaussianParticleFilter, "Gaussian particle filter, Gaussian random walk"),
+    TrackerKind("pf-cv", ParticleFilter, "bootstrap particle filter" + _CV_HELP, CONSTANT_VELOCITY),
+    TrackerKind("apf-cv", AnnealedParticleFilter, "annealed particle filter" + _CV_HELP, CONSTANT_VELOCITY),
+    TrackerKind("gpf-cv", GaussianParticleFilter, "Gaussian particle filter" + _CV_HELP, CONSTANT_VELOCITY),
+)}
+TRACKER_NAMES = tuple(TRACKERS)  # the CLI's choices (estimate --tracker, experiment errors --trackers)
+DEFAULT_BUDGET = 150  # objective evaluations per frame of a baseline when none is given
+
+
+def make_tracker(name: str, scorer, model=None, budget: int | None = None, seed: int = 0,
+                 fps: float | None = None, **opts):
+    """The tracker :data:`TRACKERS` names. ``budget`` (objective evaluations per frame, default
+    :data:`DEFAULT_BUDGET`) sizes the baselines so that they run at the same budget as GIDRMBO: pf and gpf
+    draw ``budget`` particles, apf spreads exactly ``budget`` over its layers (``layers`` in ``opts``,
+    default 5). GIDRMBO needs ``model`` (a GIDRM, or an :class:`estimator.activities.ActivityModel`: then
+    a MultiActivityTracker); its ``opts`` are MBOParams fields and its fine-tuning
+    and search options; ``fps`` is the data's frame rate."""
+    kind = TRACKERS.get(name)
+    if kind is None:
+        raise ValueError(f"--tracker: unknown tracker {name!r}; expected one of {', '.join(TRACKER_NAMES)}")
+    if budget is not None and int(budget) < 2:
+        raise ValueError(f"--budget: expected at least 2 objective evaluations per frame, got {budget}")
+    budget = DEFAULT_BUDGET if budget is None else int(budget)
+    opts = {**kind.options, **opts}
+    if kind.cls is GIDRMBOTracker:
+        if model is None:
+            raise ValueError("--model: the gidrmbo tracker needs a trained GIDRM model (gidrmbo train)")
+        tk = {k: opts.pop(k) for k in ("h_bar", "sigma_fine", "h_root", "sigma_root", "anchor") if k in opts}
+        from estimator.activities import ActivityModel, MultiActivityTracker  # it imports this module
+
+        if isinstance(model, ActivityModel):  # several activities: GIDRMBO on each manifold, switching by score
+            return MultiActivityTracker(model, scorer, seed=seed, fps=fps, params=MBOParams(**opts), **tk)
+        return GIDRMBOTracker(model, scorer, params=MBOParams(**opts), seed=seed, fps=fps, **tk)
+    if kind.cls is AnnealedParticleFilter:
+        layers = int(opts.pop("layers", 5))
+        return AnnealedParticleFilter(scorer, n_particles=layer_sizes(budget, layers), layers=layers,
+                                      seed=seed, **opts)
+    return kind.cls(scorer, n_particles=budget, seed=seed, **opts)

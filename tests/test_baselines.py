@@ -108,7 +108,8 @@ def walk(tmp_path_factory):
 
 
 def _track(walk, name, budget, seed=0, **opts):
-    from tools.experiments import make_tracker, track
+    from estimator.trackers import make_tracker
+    from tools.experiments import track
 
     _, ds, body, scorer = walk
     trk = make_tracker(name, scorer, None, budget=budget, seed=seed, **opts)
@@ -181,7 +182,21 @@ def test_cli_estimate_runs_the_baselines(walk):
 
 
 def test_registry_and_bad_parameters():
-    assert trackers.TRACKERS["apf"] is AnnealedParticleFilter and trackers.TRACKERS["gpf"] is GaussianParticleFilter
+    assert trackers.TRACKERS["apf"].cls is AnnealedParticleFilter and trackers.TRACKERS["gpf"].cls is GaussianParticleFilter
+    from tools.cli import build_parser
+
+    sub = build_parser()._subparsers._group_actions[0].choices
+    tracker_arg = next(a for a in sub["estimate"]._actions if a.dest == "tracker")
+    assert tuple(tracker_arg.choices) == trackers.TRACKER_NAMES == tuple(trackers.TRACKERS)
+    for name, kind in trackers.TRACKERS.items():  # every name builds what it says
+        if kind.cls is trackers.GIDRMBOTracker:
+            with pytest.raises(ValueError, match="--model: the gidrmbo tracker needs a trained GIDRM model"):
+                trackers.make_tracker(name, None, None)
+            continue
+        trk = trackers.make_tracker(name, None, None, budget=40)
+        assert type(trk) is kind.cls and trk.motion == ("cv" if name.endswith("-cv") else "rw")
+    with pytest.raises(ValueError, match="unknown tracker 'kf'; expected one of gidrmbo, pf, apf, gpf, pf-cv"):
+        trackers.make_tracker("kf", None, None)
     with pytest.raises(ValueError, match="diffusion"):
         AnnealedParticleFilter(None, diffusion="linear")
     with pytest.raises(ValueError, match="n_particles"):

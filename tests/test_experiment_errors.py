@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from estimator.trackers import TRACKER_NAMES
 from scenes.assets import shared_data_dir
 from tools import experiment_errors as xe
 from tools.cli import main
@@ -82,7 +83,7 @@ def test_quick_run_writes_consistent_outputs_and_resumes(tmp_path, capsys):
                  "errors_walk-1.png", "errors_jog-1.png", "worst.png"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     res = json.loads((out / "results.json").read_text())
-    trackers = xe.available_trackers()
+    trackers = TRACKER_NAMES
     assert res["settings"]["trackers"] == list(trackers)
     rows = res["rows"]
     assert printed == xe.table_json(res)

@@ -69,7 +69,7 @@ def test_a_track_dropped_1_m_away_is_found_again_within_10_frames(workdir):
     from scenes.body import get_body
     from scenes.skeleton import markers
     from tools.dataset import open_dataset
-    from tools.experiments import make_tracker
+    from estimator.trackers import make_tracker
 
     ds = open_dataset(workdir / "ds0")
     truth, sil = np.asarray(ds.poses), np.asarray(ds.silhouettes)

@@ -71,7 +71,8 @@ def test_all_cameras_blocked_for_some_frames(workdir, tracker):
     from render.scorer import Scorer
     from scenes.body import get_body
     from tools.dataset import open_dataset
-    from tools.experiments import make_tracker, track
+    from estimator.trackers import make_tracker
+    from tools.experiments import track
 
     ds = open_dataset(workdir / "ds")
     body = get_body("S1", coarse=True)

@@ -125,7 +125,7 @@ class _FlatScorer:
 
 @pytest.mark.parametrize("name", ["pf", "apf", "gpf"])
 def test_constant_velocity_baselines_keep_moving_at_the_last_velocity(name):
-    from tools.experiments import make_tracker
+    from estimator.trackers import make_tracker
 
     y0 = layout.clip_to_limits(np.zeros((1, 40)))[0]
     y0[2] = 900.0

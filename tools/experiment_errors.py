@@ -37,12 +37,13 @@ from pathlib import Path
 
 import numpy as np
 
+from estimator.trackers import TRACKER_NAMES, TRACKERS
 from scenes import atomic
 
 TRIALS = ("walk-1", "walk-2", "walk-3", "jog-1", "jog-2")
 BODIES = ("S1", "S2", "S3", "MH")
-BASE_TRACKERS = ("gidrmbo", "pf", "apf", "gpf")
-CV_TRACKERS = ("pf-cv", "apf-cv", "gpf-cv")
+BASE_TRACKERS = tuple(n for n, k in TRACKERS.items() if not k.options)  # gidrmbo and the random-walk baselines
+CV_TRACKERS = tuple(n for n, k in TRACKERS.items() if k.options.get("motion") == "cv")  # pf-cv, apf-cv, gpf-cv
 BUDGETS = (50, 100, 200, 500, 1000, 2000)
 SCORER_CHOICES = ("s1", "matching", "both")
 BAD_MM = 150.0  # a frame above this error counts as lost
@@ -88,27 +89,6 @@ class Settings:
                     model_opts={"max_frames": 80, "max_iter": 100})
         base.update(kw)
         return cls(**base)
-
-
-def cv_available() -> bool:
-    """True when every baseline constructor takes ``motion`` ("rw" or "cv")."""
-    from estimator.trackers import AnnealedParticleFilter, GaussianParticleFilter, ParticleFilter
-
-    return all("motion" in inspect.signature(c.__init__).parameters
-               for c in (ParticleFilter, AnnealedParticleFilter, GaussianParticleFilter))
-
-
-def available_trackers() -> tuple:
-    return BASE_TRACKERS + (CV_TRACKERS if cv_available() else ())
-
-
-def _named_cv() -> bool:
-    """True when tools.experiments.make_tracker knows the -cv names itself (with its measured settings)."""
-    try:
-        from estimator.trackers import TRACKER_NAMES
-    except ImportError:
-        return False
-    return all(t in TRACKER_NAMES for t in CV_TRACKERS)
 
 
 # sources whose code decides a run's numbers (a run records their fingerprint; --rerun-stale redoes
@@ -177,11 +157,9 @@ def validate(s: Settings) -> Settings:
         raise ValueError("--bodies: expected at least one body")
     if s.scorer_body not in SCORER_CHOICES:
         raise ValueError(f"--scorer-body: expected one of {', '.join(SCORER_CHOICES)}, got {s.scorer_body!r}")
-    avail = available_trackers()
     for t in s.trackers or ():
-        if t not in avail:
-            hint = " (the -cv variants need the baselines' motion option)" if t in CV_TRACKERS else ""
-            raise ValueError(f"--trackers: unknown tracker {t!r}; expected some of {', '.join(avail)}{hint}")
+        if t not in TRACKER_NAMES:
+            raise ValueError(f"--trackers: unknown tracker {t!r}; expected some of {', '.join(TRACKER_NAMES)}")
     if s.trackers is not None and not s.trackers:
         raise ValueError("--trackers: expected at least one tracker")
     if not s.seeds or any(int(x) < 0 for x in s.seeds):
@@ -458,7 +436,7 @@ class RunSpec:
     mbo: dict | None = None  # GIDRMBO: MBOParams fields
     fine: dict | None = None  # GIDRMBO: fine-tuning sample counts (h_bar, h_root)
     code: str | None = None  # code_fingerprint() of the planning process
-    cv_impl: str | None = None  # -cv trackers: "make_tracker" (its named variant) or "motion=cv"
+    cv_impl: str | None = None  # -cv trackers: "make_tracker" (kept in key(): earlier runs stay valid)
     data_sha256: str | None = None  # of the dataset's poses
 
     def key(self) -> dict:
@@ -536,23 +514,17 @@ def _model(path: str, sha: str):
 
 
 def make_run_tracker(spec: RunSpec, scorer, model, fps: float | None = None):
-    """The tracker of ``spec``: GIDRMBO with its (budget) params (and the data's ``fps`` where it takes
-    one), or a baseline at ``spec.budget``."""
+    """The tracker of ``spec``: GIDRMBO with its (budget) params and the data's ``fps``, or a baseline at
+    ``spec.budget``."""
     from estimator.mbo import MBOParams
-    from estimator.trackers import GIDRMBOTracker
-    from tools.experiments import make_tracker
+    from estimator.trackers import GIDRMBOTracker, make_tracker
 
     if spec.tracker == "gidrmbo":
-        kw = dict(spec.fine or {})
-        if fps is not None and "fps" in inspect.signature(GIDRMBOTracker.__init__).parameters:
-            kw["fps"] = fps
         params = MBOParams(**spec.mbo) if spec.mbo is not None else MBOParams()
-        trk = GIDRMBOTracker(model, scorer, params=params, seed=spec.seed, **kw)
+        trk = GIDRMBOTracker(model, scorer, params=params, seed=spec.seed, fps=fps, **(spec.fine or {}))
         if trk.evaluations_per_frame != spec.budget:
             raise RuntimeError(f"gidrmbo: {trk.evaluations_per_frame} evaluations per frame, planned {spec.budget}")
         return trk
-    if spec.cv_impl == "motion=cv":  # before make_tracker knew the -cv names
-        return make_tracker(spec.tracker[:-3], scorer, None, budget=spec.budget, seed=spec.seed, motion="cv")
     return make_tracker(spec.tracker, scorer, None, budget=spec.budget, seed=spec.seed)
 
 
@@ -613,7 +585,7 @@ def make_spec(out, kind: str, trial: str, truth: str, scorer: str, tracker: str,
     res = tuple(int(v) for v in resolution)
     path = Path(out) / "runs" / Path(ds).name / f"{scorer}-{res[0]}x{res[1]}-{backend}" / run_name(
         tracker, budget, seed, mbo, fine)
-    cv_impl = ("make_tracker" if _named_cv() else "motion=cv") if tracker.endswith("-cv") else None
+    cv_impl = "make_tracker" if tracker.endswith("-cv") else None
     return RunSpec(kind, trial, truth, scorer, tracker, int(seed), int(budget), str(ds), str(path), res, backend,
                    None if mpath is None else str(mpath), msha, mbo, fine, code, cv_impl, dsha)
 
@@ -623,7 +595,7 @@ def plan(s: Settings, datasets: dict, models: dict, bodies: list[str], code: str
 
     ``datasets[(trial, body)]`` = (dataset path, sha256 of its poses); ``models[kind]`` = (path, sha256).
     """
-    trackers = s.trackers or available_trackers()
+    trackers = s.trackers or TRACKER_NAMES
     code = code or code_fingerprint()
     specs: dict[str, RunSpec] = {}
 
@@ -751,7 +723,7 @@ def aggregate(s: Settings, specs: list[RunSpec]) -> dict:
         sp = group[0]
         curves[(sp.trial, sp.truth, sp.scorer, sp.tracker)] = np.array(
             [np.asarray(json.loads((Path(g.path) / "run.json").read_text())["errors_mm"]) for g in group])
-    order = {t: i for i, t in enumerate(s.trackers or available_trackers())}
+    order = {t: i for i, t in enumerate(s.trackers or TRACKER_NAMES)}
     rows.sort(key=lambda r: (s.trials.index(r["trial"]), BODIES.index(r["truth_body"]),
                              r["scorer_body"] != "S1", order.get(r["tracker"], 99)))
     budget_rows.sort(key=lambda r: (order.get(r["tracker"], 99), r["budget"]))
@@ -1009,11 +981,7 @@ def run_experiment(s: Settings, log=None) -> dict:
             log(f"note: {notes[-1]}")
     if not bodies:
         raise ValueError(f"--bodies: none of {', '.join(s.bodies)} can be built here")
-    trackers = list(s.trackers or available_trackers())
-    if s.trackers is None and not cv_available():
-        notes.append("the baselines take no motion option here: constant-velocity variants (pf-cv, apf-cv, "
-                     "gpf-cv) not run")
-        log(f"note: {notes[-1]}")
+    trackers = list(s.trackers or TRACKER_NAMES)
     from scenes.trials import get_trial
 
     kinds = sorted({"jog" if t.startswith("jog") else "walk" for t in s.trials})
@@ -1143,6 +1111,6 @@ def table_json(results: dict) -> list[dict]:
 
 
 __all__ = ["Settings", "RunSpec", "run_experiment", "validate", "plan", "execute", "aggregate",
-           "gidrmbo_params_for_budget", "gidrmbo_budget", "default_budget", "available_trackers", "cv_available",
+           "gidrmbo_params_for_budget", "gidrmbo_budget", "default_budget",
            "ensure_model", "ensure_dataset", "train_model", "trial_frames", "run_one", "table_json",
            "parse_choices", "parse_ints"]

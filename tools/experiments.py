@@ -15,11 +15,8 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from estimator import metrics
-from estimator.activities import ActivityModel, MultiActivityTracker, load_model
-from estimator.gidrm import GIDRM
-from estimator.mbo import MBOParams
-from estimator.trackers import (TRACKER_NAMES, AnnealedParticleFilter, GaussianParticleFilter, GIDRMBOTracker,
-                                ParticleFilter, layer_sizes)
+from estimator.activities import ActivityModel, load_model
+from estimator.trackers import DEFAULT_BUDGET, make_tracker
 from scenes import body as body_mod
 from scenes import atomic, layout
 from scenes.jsonio import integer, number, read_json
@@ -27,38 +24,6 @@ from scenes.skeleton import Skeleton, markers
 from tools import __version__
 from tools.dataset import open_dataset
 from tools.sources import parse_window
-
-
-def make_tracker(name: str, scorer, model: GIDRM | ActivityModel | None, budget: int | None = None, seed: int = 0,
-                 fps: float | None = None, **opts):
-    """A tracker by name (:data:`TRACKER_NAMES`): gidrmbo, pf, apf or gpf; ``-cv`` names the baselines
-    with a constant-velocity motion model instead of the random walk. ``budget`` (objective evaluations per frame, default
-    150) sizes the baselines so that they run at the same budget as GIDRMBO: pf and gpf draw ``budget``
-    particles, apf spreads exactly ``budget`` over its layers (``layers`` in ``opts``, default 5)."""
-    if budget is not None and int(budget) < 2:
-        raise ValueError(f"--budget: expected at least 2 objective evaluations per frame, got {budget}")
-    budget = 150 if budget is None else int(budget)
-    if name in ("pf-cv", "apf-cv", "gpf-cv"):  # the baselines with a constant-velocity motion model
-        # constant velocity of the root (place and heading) at gain 0.5: measured on walk-1 and walk-3 (PF,
-        # seed 0) against 1.0 of every DOF (278 / - mm: joint velocities of noisy estimates overshoot), 0.3 of
-        # every DOF (120 / 92), 1.0 of the root (120 / 113) and 0.5 of the root (129 / 90); the random walk 115 / -
-        name, opts = name[:-3], {"motion": "cv", "velocity_dofs": "root", "velocity_gain": 0.5, **opts}
-    if name == "gidrmbo":
-        if model is None:
-            raise ValueError("--model: the gidrmbo tracker needs a trained GIDRM model (gidrmbo train)")
-        tk = {k: opts.pop(k) for k in ("h_bar", "sigma_fine", "h_root", "sigma_root", "anchor") if k in opts}
-        if isinstance(model, ActivityModel):  # several activities: GIDRMBO on each manifold, switching by score
-            return MultiActivityTracker(model, scorer, seed=seed, fps=fps, params=MBOParams(**opts), **tk)
-        return GIDRMBOTracker(model, scorer, params=MBOParams(**opts), seed=seed, fps=fps, **tk)
-    if name == "pf":
-        return ParticleFilter(scorer, n_particles=budget, seed=seed, **opts)
-    if name == "apf":
-        layers = int(opts.pop("layers", 5))
-        return AnnealedParticleFilter(scorer, n_particles=layer_sizes(budget, layers), layers=layers,
-                                      seed=seed, **opts)
-    if name == "gpf":
-        return GaussianParticleFilter(scorer, n_particles=budget, seed=seed, **opts)
-    raise ValueError(f"--tracker: unknown tracker {name!r}; expected one of {', '.join(TRACKER_NAMES)}")
 
 
 # GIDRMBO's search as the paper has it: the linear search centred by eq. 15 on g(previous estimate), all 16
@@ -280,7 +245,7 @@ def _estimate(dataset_dir, out, tracker, model_path, frames, resolution, backend
     body = body_mod.get_body(subj, coarse=coarse)
     with Scorer(body, ds.cameras, resolution=resolution, backend=backend) as scorer:
         if budget is None and tracker != "gidrmbo":
-            budget = make_tracker("gidrmbo", scorer, model).evaluations_per_frame if model else 150
+            budget = make_tracker("gidrmbo", scorer, model).evaluations_per_frame if model else DEFAULT_BUDGET
         opts = dict(PAPER_SEARCH) if paper_search and tracker == "gidrmbo" else {}
         trk = make_tracker(tracker, scorer, model, budget=budget, seed=seed, fps=ds.fps, **opts)
         if init == "auto" or restart:

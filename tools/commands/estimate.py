@@ -33,10 +33,10 @@ def register(sub) -> None:
                        description="Estimate the 40-dim poses of a dataset from its silhouettes, frame 0 from the "
                                    "truth (as in the paper) or from its silhouettes (--init auto), and measure the 15-marker error in mm.")
     p.add_argument("dataset", help="dataset directory (gidrmbo generate)")
-    from estimator.trackers import TRACKER_NAMES
+    from estimator.trackers import TRACKER_NAMES, TRACKERS
 
     p.add_argument("--tracker", default="gidrmbo", choices=TRACKER_NAMES,
-                   help="gidrmbo (default) or a baseline; -cv: the baseline with a constant-velocity motion model")
+                   help="; ".join(f"{k.name}: {k.help}" for k in TRACKERS.values()) + " (default gidrmbo)")
     p.add_argument("--model", help="GIDRM model file (gidrmbo train); needed by --tracker gidrmbo")
     p.add_argument("--frames", help="START:STOP window of frames (default: all)")
     p.add_argument("--resolution", default="160x120", help="scoring resolution WIDTHxHEIGHT (default 160x120)")

@@ -125,6 +125,8 @@ def _group_help(parser):
 
 
 def register(sub) -> None:
+    from estimator.trackers import TRACKER_NAMES
+
     p = sub.add_parser("experiment", help="the paper's experiments on the real trials (errors, ...)",
                        description="The paper's experiments on the HumanEva-like real trials.")
     esub = p.add_subparsers(dest="experiment", metavar="EXPERIMENT")
@@ -134,7 +136,7 @@ def register(sub) -> None:
         "errors", help="Experiment A (Fig. 5): tracking errors of GIDRMBO and the baselines at an equal budget",
         description="Experiment A (Fig. 5) on the real trials walk-1..3 and jog-1..2 rendered for the truth "
                     "bodies S1, S2, S3 and MH with the humaneva3 rig: GIDRMBO and the PF/APF/GPF baselines "
-                    "(and their constant-velocity variants where available) at GIDRMBO's evaluation budget, "
+                    "(and their constant-velocity variants) at GIDRMBO's evaluation budget, "
                     "over several seeds; per-frame error curves, a mean/std/max table, the error against the "
                     "mirrored truth, frames above 150 mm, and error against budget. Everything is cached "
                     "under --out: a rerun resumes and skips what exists.")
@@ -147,7 +149,7 @@ def register(sub) -> None:
     _common_options(e, quick="a reduced setting for checks: walk-1 and jog-1, S1 only, 10 frames, 1 seed, "
                               "budgets 50,100, 160x120 data scored at 80x60, models of at most 80 frames and 100 "
                               "GPDM iterations (options given explicitly still apply)",
-                    trackers="gidrmbo,pf,apf,gpf and pf-cv,apf-cv,gpf-cv where the baselines have a motion option",
+                    trackers="all: " + ",".join(TRACKER_NAMES),
                     trials="walk-1,walk-2,walk-3,jog-1,jog-2", frames="50", data_resolution="640x480")
     e.set_defaults(func=errors)
 
