@@ -122,7 +122,6 @@ def sparse_objective(X, Z, log_beta, log_alpha, log_w, Y, lengths, lam: float, k
     X, Z = np.asarray(X, dtype=np.float64), np.asarray(Z, dtype=np.float64)
     N, q = X.shape
     M = Z.shape[0]
-    D = Y.shape[1]
     beta, alpha, w = np.exp(log_beta), np.exp(log_alpha), np.exp(log_w)
     dX = np.zeros_like(X)
     dZ = np.zeros_like(Z)

@@ -16,7 +16,6 @@ Create Renderers (and their GL context) inside the process that uses them (spawn
 """
 from __future__ import annotations
 
-import time
 from importlib import resources
 
 import moderngl
@@ -215,34 +214,3 @@ class Renderer:
             self._bones = self._keep(self.ctx.texture(size, 4, dtype="f4"))
             self._bones.filter = (moderngl.NEAREST, moderngl.NEAREST)
         self._bones.write(data.tobytes())
-
-
-def measure_throughput(subject: str = "S1", coarse: bool = False, width: int = 640, height: int = 480,
-                       frames: int = 60, repeats: int = 3, depth: bool = False, seed: int = 0) -> dict:
-    """Rendering speed of the humaneva3 rig for random walking-range poses, best of ``repeats``.
-
-    Returns a dict with ``frames_per_s`` (frames x all cameras each), ``images_per_s``, the
-    triangle count and the GL renderer. Times include skinning-matrix computation and read-back.
-    """
-    from scenes.body import get_body
-    from scenes.cameras import humaneva3
-    from scenes.skeleton import standing_pose
-
-    body = get_body(subject, coarse)
-    rng = np.random.default_rng(seed)
-    Y = np.tile(standing_pose(body.skeleton), (frames, 1))
-    Y[:, layout.POSE] = rng.uniform(-0.3, 0.3, (frames, layout.POSE.stop - layout.POSE.start))
-    Y[:, layout.YAW] = rng.uniform(-np.pi, np.pi, frames)
-    Y = layout.clip_to_limits(Y)
-    cams = humaneva3(width, height)
-    with Renderer(body, cams) as r:
-        r.render(Y[:2])  # warm-up: shader compile, framebuffer allocation
-        best = np.inf
-        for _ in range(repeats):
-            t = time.perf_counter()
-            r.render(Y, depth=depth)
-            best = min(best, time.perf_counter() - t)
-        gl = renderer_name(r.ctx)
-    return {"body": body.name, "triangles": body.n_triangles, "resolution": f"{width}x{height}",
-            "cameras": len(cams), "frames": frames, "seconds": best, "frames_per_s": frames / best,
-            "images_per_s": frames * len(cams) / best, "renderer": gl}

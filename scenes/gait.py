@@ -189,10 +189,6 @@ class GaitCycle:
         out[:, 1] = self.sway(np.atleast_1d(phi))
         return out
 
-    def in_stance(self, side: str, phi) -> np.ndarray:
-        start, duty = self.stance[side]
-        return ~np.isnan(_in_window(np.asarray(phi, dtype=np.float64), start, duty))
-
     def motion_along(self, path, frames: int, fps: float, phase0: float = 0.0, s0: float = 0.0,
                      source: str = "gait", meta: dict | None = None) -> Motion:
         """The gait laid on ``path`` (see :class:`EllipsePath`): frame k has phase
