@@ -159,3 +159,14 @@ def test_cli_prints_one_line_and_exits_2(tmp_path):
 def test_load_motion_names_unreadable_paths(tmp_path):
     with pytest.raises(ValueError, match="cannot read the motion file"):
         load_motion(tmp_path)
+
+
+def test_files_over_the_size_limit_are_refused_unread(tmp_path):
+    from scenes.source_take import MAX_FILE_BYTES
+
+    p = tmp_path / "huge.bvh"
+    with open(p, "wb") as f:  # sparse: nothing is written to disk
+        f.write(b"HIERARCHY\n")
+        f.truncate(MAX_FILE_BYTES + 1)
+    with pytest.raises(ValueError, match=rf"huge\.bvh: {MAX_FILE_BYTES + 1} bytes; a BVH file may have at most"):
+        load_motion(p)
