@@ -15,7 +15,8 @@ from typing import Iterator
 
 import numpy as np
 
-from tools.fuzz import Case, cases_dir, mutate
+from tools.fuzz import Case, mutate
+from tools.fuzz._motion_capture import fps_past_limit, motion_info_cases
 
 FAMILY = "bvh"
 
@@ -147,24 +148,9 @@ def mutation(rng: np.random.Generator, text: str) -> tuple[str, str | bytes, str
     if k == 12:
         data = mutate.garbage(rng)
         return f"{len(data)} random bytes", (b"HIERARCHY\n" + data if rng.random() < 0.5 else data), None, []
-    # an --fps whose frame count passes the limit (the resampled take would be allocated)
-    from scenes.source_take import MAX_FRAMES
-
-    dur = (len(rows) - 1) * float(lines[ft].split(":")[1])
-    fps = float(rng.uniform(1.05, 100.0)) * MAX_FRAMES / max(dur, 1e-3)
-    return f"--fps {fps:.6g} over {dur:.3g} s", text, "fps", ["--fps", f"{fps:.6g}"]
+    label, field, argv = fps_past_limit(rng, (len(rows) - 1) * float(lines[ft].split(":")[1]))
+    return label, text, field, argv
 
 
 def cases(rng: np.random.Generator, workdir: Path, n: int) -> Iterator[Case]:
-    pool = seeds(rng)
-    for i in range(n):
-        name, text = pool[int(rng.integers(len(pool)))]
-        label, data, field, extra = mutation(rng, text)
-        d = cases_dir(workdir, i)
-        path = d / name
-        if isinstance(data, bytes):
-            path.write_bytes(data)
-        else:
-            path.write_text(data)
-        fps = extra or (["--fps", "30"] if rng.random() < 0.5 else [])
-        yield Case(f"{name}: {label}", ["motion", "info", str(path)] + fps, path, None, field, d)
+    return motion_info_cases(rng, workdir, n, seeds(rng), mutation)

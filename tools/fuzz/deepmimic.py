@@ -18,7 +18,8 @@ from typing import Iterator
 
 import numpy as np
 
-from tools.fuzz import Case, cases_dir, mutate
+from tools.fuzz import Case, mutate
+from tools.fuzz._motion_capture import fps_past_limit, motion_info_cases
 
 FAMILY = "deepmimic"
 _QUATS = (4, 8, 12, 16, 21, 25, 30, 35, 39)  # first column of every quaternion (w x y z) of a frame
@@ -121,23 +122,9 @@ def mutation(rng: np.random.Generator, clip: dict) -> tuple[str, str | bytes, st
     if k == 12:
         data = mutate.garbage(rng)
         return f"{{ and {len(data)} random bytes", b"{" + data, None, []
-    from scenes.source_take import MAX_FRAMES
-
-    dur = float(np.sum(np.asarray(rows)[:-1, 0]))
-    fps = float(rng.uniform(1.05, 100.0)) * MAX_FRAMES / max(dur, 1e-3)
-    return f"--fps {fps:.6g} over {dur:.3g} s", json.dumps(clip), "fps", ["--fps", f"{fps:.6g}"]
+    label, field, argv = fps_past_limit(rng, float(np.sum(np.asarray(rows)[:-1, 0])))
+    return label, json.dumps(clip), field, argv
 
 
 def cases(rng: np.random.Generator, workdir: Path, n: int) -> Iterator[Case]:
-    pool = seeds(rng)
-    for i in range(n):
-        name, clip = pool[int(rng.integers(len(pool)))]
-        label, data, field, extra = mutation(rng, clip)
-        d = cases_dir(workdir, i)
-        path = d / name
-        if isinstance(data, bytes):
-            path.write_bytes(data)
-        else:
-            path.write_text(data)
-        fps = extra or (["--fps", "30"] if rng.random() < 0.5 else [])
-        yield Case(f"{name}: {label}", ["motion", "info", str(path)] + fps, path, None, field, d)
+    return motion_info_cases(rng, workdir, n, seeds(rng), mutation)
