@@ -9,6 +9,15 @@ from scenes.motion import Motion
 from scenes.skeleton import Skeleton, forward_kinematics, site_positions
 
 
+def autocorrelation(x: np.ndarray) -> np.ndarray:
+    """``sum_t x[t] x[t + lag]`` for lags 0..T-1 of a 1-d signal (``np.correlate(x, x, "full")[T-1:]``),
+    by FFT: O(T log T), so a long take (100,000 frames) takes milliseconds, not minutes."""
+    T = len(x)
+    n = 1 << int(2 * T - 1).bit_length()
+    f = np.fft.rfft(x, n)
+    return np.fft.irfft(f * np.conj(f), n)[:T]
+
+
 def gait_stats(motion: Motion, subject=None) -> dict:
     """Facts a human gait must satisfy: speed (m/s), gait period (s), root height range (mm), knee
     flexion range (degrees), stance foot sliding speed (m/s). Pure numpy; no thresholds applied."""
@@ -29,7 +38,7 @@ def gait_stats(motion: Motion, subject=None) -> dict:
     out["gait_period_s"] = None
     k = kn[:, 0] - kn[:, 0].mean()
     if T >= 8 and np.any(k):
-        ac = np.correlate(k, k, mode="full")[T - 1:] / np.arange(T, 0, -1)
+        ac = autocorrelation(k) / np.arange(T, 0, -1)
         ac = ac / ac[0]
         neg = np.nonzero(ac < 0)[0]
         if len(neg):

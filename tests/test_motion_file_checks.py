@@ -170,3 +170,14 @@ def test_files_over_the_size_limit_are_refused_unread(tmp_path):
         f.truncate(MAX_FILE_BYTES + 1)
     with pytest.raises(ValueError, match=rf"huge\.bvh: {MAX_FILE_BYTES + 1} bytes; a BVH file may have at most"):
         load_motion(p)
+
+
+def test_gait_autocorrelation_is_the_direct_sum():
+    """gait_stats' autocorrelation by FFT equals np.correlate's O(T^2) sum (which took minutes on a
+    100,000-frame take)."""
+    from scenes.plausibility import autocorrelation
+
+    rng = np.random.default_rng(1)
+    for T in (8, 9, 257, 1000):
+        x = rng.normal(size=T)
+        np.testing.assert_allclose(autocorrelation(x), np.correlate(x, x, "full")[T - 1:], rtol=0, atol=1e-10 * T)
