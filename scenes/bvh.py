@@ -5,7 +5,7 @@ or a user joint map) read into a :class:`scenes.source_take.SourceTake` and reta
 Checked before anything is computed, every error one line naming the file, the line and the field:
 at most :data:`MAX_JOINTS` joints (End Sites included), each ``CHANNELS`` count 0..6 with known
 channel names, ``OFFSET`` three numbers, one ``ROOT``, unique joint names; ``Frames:`` 1 to
-:data:`~scenes.source_take.MAX_FRAMES` (and frames x joints within
+:data:`~scenes.motion.MAX_FRAMES` (and frames x joints within
 :data:`~scenes.source_take.MAX_JOINT_FRAMES`), ``Frame Time:`` within
 :data:`~scenes.source_take.FRAME_TIME_S`; then *every* frame line holds exactly as many numbers as
 the hierarchy has channels (a line with one missing no longer shifts every later channel), all
@@ -20,11 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from scenes.motion import Motion
+from scenes.motion import MAX_FRAMES, Motion
 from scenes.retarget import Drive, ResolvedMap, resolve_joint_map, take_to_motion
 from scenes.rotations import matrix_to_quat
 from scenes.skeleton import axis_angle_matrices
-from scenes.source_take import (FRAME_TIME_S, MAX_ABS_VALUE, MAX_FRAMES, SourceTake, check_frame_count,
+from scenes.source_take import (FRAME_TIME_S, MAX_ABS_VALUE, SourceTake, check_frame_count,
                                 read_source_text)
 
 MAX_JOINTS = 1000  # joints of a BVH hierarchy, End Sites included

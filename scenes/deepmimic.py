@@ -2,11 +2,11 @@
 ...], ...]}``, metres, Y up, quaternions w x y z) read into a :class:`scenes.source_take.SourceTake`
 and retargeted (:mod:`scenes.retarget`).
 
-Every field is checked before anything is computed: ``Frames`` is 1 to :data:`MAX_FRAMES` rows of
-exactly 44 JSON numbers (no strings, booleans or nulls), all finite and within
-:data:`MAX_ABS_VALUE`; each frame's ``dt`` (column 0, the last frame's excepted) lies in
-:data:`FRAME_TIME_S`; every quaternion's norm lies in [0.1, 10] (they are normalised); ``Loop``,
-when present, is a string. Errors are one line naming the file, the field, the frame and the column.
+Every field is checked before anything is computed: ``Frames`` is 1 to
+:data:`scenes.motion.MAX_FRAMES` rows of exactly 44 JSON numbers (no strings, booleans or nulls), all
+finite and within :data:`~scenes.source_take.MAX_ABS_VALUE`; each frame's ``dt`` (column 0, the last
+frame's excepted) lies in :data:`~scenes.source_take.FRAME_TIME_S`; every quaternion's norm lies in
+[0.1, 10] (they are normalised); ``Loop``, when present, is a string. Errors are one line naming the file, the field, the frame and the column.
 """
 from __future__ import annotations
 
@@ -15,11 +15,11 @@ from pathlib import Path
 import numpy as np
 
 from scenes.jsonio import parse_json
-from scenes.motion import Motion
+from scenes.motion import MAX_FRAMES, Motion
 from scenes.retarget import Drive, take_to_motion
 from scenes.rotations import matrix_to_quat, quat_to_matrix
 from scenes.skeleton import axis_angle_matrices
-from scenes.source_take import (FRAME_TIME_S, MAX_ABS_VALUE, MAX_FRAMES, SourceTake, check_frame_count,
+from scenes.source_take import (FRAME_TIME_S, MAX_ABS_VALUE, SourceTake, check_frame_count,
                                 read_source_text)
 
 # x_p = x_d (forward), y_p = -z_d (left), z_p = y_d (up)

@@ -1,6 +1,8 @@
 """What every motion-capture reader produces (:class:`SourceTake`: a source skeleton's rest offsets
 and per-frame local rotations, in the project's axes and mm) and the limits every reader enforces
-before it allocates or computes: file size, frame count, frames x joints, frame time, magnitudes."""
+before it allocates or computes: file size, frame count (:data:`scenes.motion.MAX_FRAMES`, the limit of
+every motion), frames x joints, frame time (the motion frame-rate range of :mod:`scenes.motion`),
+magnitudes."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -8,14 +10,14 @@ from pathlib import Path
 
 import numpy as np
 
+from scenes.motion import MAX_FPS, MAX_FRAMES, MIN_FPS
 from scenes.rotations import matrix_to_quat, quat_to_matrix, slerp
 from scenes.skeleton import axis_angle_matrices
 
 MAX_FILE_BYTES = 256 * 2**20  # a motion file larger than this is refused before it is read
-MAX_FRAMES = 100_000  # frames of one take, as read and after resampling (13.9 min at 120 Hz)
-MAX_JOINT_FRAMES = 4_000_000  # frames x source joints (bounds the forward-kinematics arrays)
+MAX_JOINT_FRAMES = 4_000_000  # frames x source joints of a take, read or resampled (~1.5 GB at most)
 MAX_ABS_VALUE = 1e6  # every number in a motion file, in the file's units (mm/cm/m, degrees/radians)
-FRAME_TIME_S = (1e-4, 10.0)  # the accepted range of one frame's duration, seconds
+FRAME_TIME_S = (1.0 / MAX_FPS, 1.0 / MIN_FPS)  # one frame's duration (s): the motion frame-rate range
 
 
 def check_frame_count(frames: float, joints: int, where: str, what: str) -> None:

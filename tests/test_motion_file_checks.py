@@ -13,7 +13,7 @@ import pytest
 from scenes.bvh import parse_bvh
 from scenes.deepmimic import DM_FRAME_WIDTH, load_deepmimic, read_deepmimic
 from scenes.importers import load_motion
-from scenes.source_take import MAX_FRAMES
+from scenes.motion import MAX_FRAMES
 
 HIER = ("HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n  CHANNELS 6 Xposition Yposition Zposition Zrotation "
         "Xrotation Yrotation\n  JOINT Leg\n  {\n    OFFSET 0 -40 0\n    CHANNELS 3 Zrotation Xrotation Yrotation\n"
@@ -59,9 +59,9 @@ def test_bvh_frame_lines_must_match_the_hierarchy(rows, needle):
 
 
 @pytest.mark.parametrize("header,needle", [
-    (f"Frames: {MAX_FRAMES + 1}\nFrame Time: 0.01\n", r"line 17: 'Frames:' must be an integer 1\.\.100000"),
+    (f"Frames: {MAX_FRAMES + 1}\nFrame Time: 0.01\n", r"line 17: 'Frames:' must be an integer 1\.\.1000000"),
     ("Frames: 0\nFrame Time: 0.01\n", r"line 17: 'Frames:' must be an integer"),
-    ("Frames: 3\nFrame Time: 1e9\n", r"line 18: 'Frame Time:' must be 0\.0001 to 10 seconds, got '1e9'"),
+    ("Frames: 3\nFrame Time: 1e9\n", r"line 18: 'Frame Time:' must be 0\.0001 to 1 seconds, got '1e9'"),
     ("Frames: 3\nFrame Time: nan\n", r"'Frame Time:' must be"),
     ("Frames: 3\nFrame Time: 0\n", r"'Frame Time:' must be"),
     ("Frames: 3\nFrame Time: 0.01 0 90 0 1 2 3 4 5 6\n", r"line 18: frame data must start on the line after"),
@@ -100,11 +100,11 @@ def test_bvh_extra_complete_frame_lines_are_checked_then_reported(tmp_path):
     (lambda d: d["Frames"][1].__setitem__(5, [1.0]), r"field 'Frames' frame 1 column 5 must be a number .* got list"),
     (lambda d: d["Frames"][0].__setitem__(2, float("nan")), r"field 'Frames' frame 0 column 2 is nan; expected a finite number"),
     (lambda d: d["Frames"][3].__setitem__(3, float("inf")), r"field 'Frames' frame 3 column 3 is inf"),
-    (lambda d: d["Frames"][0].__setitem__(0, 1e6), r"field 'Frames' frame 0 column 0 \(dt\) is 1e\+06 s; expected 0\.0001 to 10 seconds"),
+    (lambda d: d["Frames"][0].__setitem__(0, 1e6), r"field 'Frames' frame 0 column 0 \(dt\) is 1e\+06 s; expected 0\.0001 to 1 seconds"),
     (lambda d: d["Frames"][1].__setitem__(0, 0.0), r"field 'Frames' frame 1 column 0 \(dt\) is 0 s"),
     (lambda d: d["Frames"][2].__setitem__(slice(21, 25), [0.0] * 4), r"field 'Frames' frame 2 columns 21\.\.24 \(r_ankle quaternion w x y z\) have norm 0"),
-    (lambda d: d.__setitem__("Frames", {"a": 1}), r"field 'Frames' must be a list of 1 to 100000 frames, got dict"),
-    (lambda d: d.__setitem__("Frames", []), r"field 'Frames' must be a list of 1 to 100000 frames, got 0 frames"),
+    (lambda d: d.__setitem__("Frames", {"a": 1}), r"field 'Frames' must be a list of 1 to 1000000 frames, got dict"),
+    (lambda d: d.__setitem__("Frames", []), r"field 'Frames' must be a list of 1 to 1000000 frames, got 0 frames"),
     (lambda d: d.__setitem__("Loop", 3), r"field 'Loop' must be a string"),
     (lambda d: d.pop("Frames"), r"field 'Frames' missing"),
 ])
@@ -131,14 +131,15 @@ def test_deepmimic_deep_nesting_and_damaged_bytes_are_one_line(tmp_path):
 
 
 def test_huge_resampling_is_refused_before_allocating(tmp_path):
-    """A small clip of 10 s frames resampled at 30 Hz would be 119,701 frames: refused, with a peak of
-    a few MB (a huge frame time used to make `motion info --fps 30` allocate many GiB)."""
-    d = dm_clip(T=400, dt=10.0)  # 3,990 s
+    """A small clip of 1 s frames (the longest allowed; a huge frame time is refused when read: it
+    used to make `motion info --fps 30` allocate many GiB) resampled at 3,000 Hz would be 1,197,001
+    frames: refused, with a peak of a few MB."""
+    d = dm_clip(T=400, dt=1.0)  # 399 s
     p = write_dm(tmp_path / "slow.txt", d)
     tracemalloc.start()
     try:
-        with pytest.raises(ValueError, match=r"slow\.txt: fps 30 over 3990 s gives 119701 frames; at most 100000"):
-            load_deepmimic(p, fps=30.0)
+        with pytest.raises(ValueError, match=r"slow\.txt: fps 3000 over 399 s gives 1197001 frames; at most 1000000"):
+            load_deepmimic(p, fps=3000.0)
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()

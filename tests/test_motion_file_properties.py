@@ -159,7 +159,7 @@ def test_malformed_deepmimic_is_one_line_naming_the_file(clip_dir, d, data):
         rows[r] = [rows[r]]
     elif kind == "dt":
         r = data.draw(st.integers(0, max(len(rows) - 2, 0)))
-        rows[r][0] = data.draw(st.sampled_from([0.0, -0.1, 1e6, 11.0]))
+        rows[r][0] = data.draw(st.sampled_from([0.0, -0.1, 1e6, 1.5]))
         if len(rows) == 1:  # the last frame's dt is not used: give the clip a second frame
             rows.append(list(rows[0]))
     elif kind == "quat":

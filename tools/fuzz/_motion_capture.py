@@ -13,7 +13,7 @@ from tools.fuzz import Case, cases_dir
 def fps_past_limit(rng: np.random.Generator, duration_s: float) -> tuple[str, str, list[str]]:
     """(label, field, argv) of an ``--fps`` that makes 1.05 to 100 times the frame limit of a take of
     ``duration_s`` seconds (the resampled take would be allocated before anything else)."""
-    from scenes.source_take import MAX_FRAMES
+    from scenes.motion import MAX_FRAMES
 
     fps = float(rng.uniform(1.05, 100.0)) * MAX_FRAMES / max(duration_s, 1e-3)
     return f"--fps {fps:.6g} over {duration_s:.3g} s", "fps", ["--fps", f"{fps:.6g}"]

@@ -84,7 +84,7 @@ def mutation(rng: np.random.Generator, clip: dict) -> tuple[str, str | bytes, st
         return f"Frames[{r}] nested in a list", json.dumps(d), "Frames", []
     if k == 4:  # every frame's dt but the last one's counts
         r = int(rng.integers(max(T - 1, 1)))
-        v = float(rng.choice([0.0, -1 / 30, 1e-6, 10.5, 1e6]))
+        v = float(rng.choice([0.0, -1 / 30, 1e-6, 1.5, 1e6]))
         d["Frames"][r][0] = v
         if T == 1:
             d["Frames"].append(list(d["Frames"][0]))
@@ -98,7 +98,7 @@ def mutation(rng: np.random.Generator, clip: dict) -> tuple[str, str | bytes, st
         v = str(rng.choice(["[]", "{}", "\"frames\"", "3", "null", "[[]]", "[1, 2]"]))
         return f"Frames = {v}", mutate.json_replace(json.dumps(clip), "Frames", v), "Frames", []
     if k == 7:
-        from scenes.source_take import MAX_FRAMES
+        from scenes.motion import MAX_FRAMES
 
         return f"Frames of {MAX_FRAMES + 1} rows", mutate.json_replace(
             json.dumps({"Loop": "none", "Frames": []}), "Frames", "[" + ",".join(["[0]"] * (MAX_FRAMES + 1)) + "]"), \
