@@ -43,6 +43,7 @@ class BvhFile:
 
 
 def _number(tok: str) -> float | None:
+    """The number ``tok`` spells when it is finite and within :data:`MAX_ABS_VALUE`, else None."""
     try:
         v = float(tok)
     except ValueError:
@@ -67,7 +68,7 @@ def parse_bvh(text: str, where: str = "bvh") -> BvhFile:
         raise ValueError(f"{where}: line {ln + 1}: {msg}")
 
     def tokens_from(ln0: int, k0: int):
-        """(line index, token) pairs from line ``ln0``'s token ``k0`` on."""
+        """(line index, token index, token) from line ``ln0``'s token ``k0`` on."""
         for ln in range(ln0, len(lines)):
             toks = lines[ln].split()
             for k in range(k0 if ln == ln0 else 0, len(toks)):
