@@ -87,13 +87,8 @@ def cases(rng: np.random.Generator, workdir: Path, n: int) -> Iterator[Case]:
         path = d / "motion.npz"
         k = int(rng.integers(0, 6))
         field = None
-        if k == 0:
-            path.write_bytes(seed.read_bytes())
-            label = f"truncated to {mutate.truncate(path, rng)} bytes"
-        elif k == 1:
-            path.write_bytes(seed.read_bytes())
-            field = ["poses", "header"][int(rng.integers(2))]
-            label = f"byte {mutate.flip_member_byte(path, field + '.npy', rng)} of {field} flipped"
+        if k in (0, 1):
+            label, field = mutate.damaged_npz(seed, path, ["poses", "header"], k == 1, rng)
         elif k == 2:
             label, text, field = _header_mutation(rng, header)
             mutate.write_npz(path, {"poses": poses, "header": text})

@@ -54,6 +54,17 @@ def flip_member_byte(path: Path, member: str, rng: np.random.Generator) -> int:
             return i
 
 
+def damaged_npz(seed: Path, path: Path, fields: list[str], flip: bool, rng: np.random.Generator
+                ) -> tuple[str, str | None]:
+    """A copy of the npz ``seed`` at ``path``, damaged as a container: truncated, or (``flip``) one
+    byte flipped in the data of a member picked from ``fields``. Returns (label, damaged field or None)."""
+    path.write_bytes(seed.read_bytes())
+    if not flip:
+        return f"truncated to {truncate(path, rng)} bytes", None
+    field = fields[int(rng.integers(len(fields)))]
+    return f"byte {flip_member_byte(path, field + '.npy', rng)} of {field} flipped", field
+
+
 def npy_bytes(array: np.ndarray | None = None, *, descr: str | None = None, shape: tuple | None = None,
               payload: bytes | None = None) -> bytes:
     """A .npy file: of ``array``, or a forged header (``descr``, ``shape``) followed by ``payload``
