@@ -161,3 +161,20 @@ def test_workers_give_the_same_runs_as_one_process(tmp_path):
     assert two["timing_s"]["runs_computed"] == len(one["rows"]) == 2
     assert xe.table_json(one) == [{**r, "seconds_per_frame": a["seconds_per_frame"]}
                                   for r, a in zip(xe.table_json(two), xe.table_json(one))]
+
+
+def test_gidrmbo_runs_restart_by_default_and_no_restart_is_a_separate_run(tmp_path):
+    """GIDRMBO's runs carry their re-start setting in their identity and directory name, so that the
+    paper's algorithm alone (--no-restart) and the default never overwrite or satisfy each other; the
+    baselines' runs do not depend on it (earlier baseline runs stay valid)."""
+    data = {(t, "S1"): (str(tmp_path / f"data/{t}_S1"), "sha") for t in ("walk-1", "jog-1")}
+    models = {k: (str(tmp_path / f"models/{k}.npz"), "msha") for k in ("walk", "jog")}
+    on = xe.plan(xe.Settings.quick_settings(tmp_path), data, models, ["S1"], code="c")
+    off = xe.plan(xe.Settings.quick_settings(tmp_path, restart=False), data, models, ["S1"], code="c")
+    assert len(on) == len(off) > 0
+    for a, b in zip(on, off):
+        if a.tracker == "gidrmbo":
+            assert a.restart is True and b.restart is False
+            assert a.path != b.path and a.key() != b.key() and "_restart_" in Path(a.path).name
+        else:
+            assert a.restart is None and a.path == b.path and a.key() == b.key() and "restart" not in a.key()

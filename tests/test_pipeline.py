@@ -113,3 +113,15 @@ def test_estimate_never_deletes_a_folder_that_is_not_a_run(workdir, capsys):
     assert main(["estimate", str(workdir / "ds"), "--tracker", "pf", "--frames", "0:3", "--out", str(run),
                  "--quiet"]) == 0
     assert (workdir / "run_twice.old" / "notes.txt").read_text() == "mine"
+
+
+def test_gidrmbo_restarts_by_default_and_the_papers_setting_does_not(workdir):
+    """Re-starts are the product's default for GIDRMBO; --paper-search (with the true first pose) and
+    --no-restart are the paper's algorithm alone; baselines never re-start."""
+    cases = {"default": [], "paper": ["--paper-search"], "off": ["--no-restart"], "pf": ["--tracker", "pf"]}
+    for name, extra in cases.items():
+        argv = ["estimate", str(workdir / "ds"), "--model", str(workdir / "model.npz"), "--frames", "0:3",
+                "--backend", "cpu", "--out", str(workdir / f"rs_{name}"), "--quiet"]
+        assert main(argv + (extra if "--tracker" in extra else ["--tracker", "gidrmbo", *extra])) == 0
+    restart = {name: read_run(workdir / f"rs_{name}")["settings"]["restart"] for name in cases}
+    assert restart == {"default": True, "paper": False, "off": False, "pf": False}

@@ -12,7 +12,7 @@ What it does, and where it keeps it (everything under ``out``; a rerun skips wha
 - ``data/{trial}_{body}_{n}f_{W}x{H}_{fps}fps/``: each trial rendered for each truth body with the
   humaneva3 rig by ``gidrmbo generate`` itself (the trials are registered scenes), frame 0 plus the
   tracked frames;
-- ``runs/{data}/{scorer}-{w}x{h}/{tracker}_b{budget}[_{params}]_s{seed}/``: one run directory per
+- ``runs/{data}/{scorer}-{w}x{h}/{tracker}_b{budget}[_{params}][_restart]_s{seed}/``: one run directory per
   (trial, truth body, scorer body, tracker, budget, seed), written by :func:`tools.experiments.write_run`
   (atomic); a run whose ``run.json`` holds the same identity (``settings.key``) is not recomputed;
 - ``results.json``, ``table.md``, ``errors_{trial}.png``, ``budget.png``, ``summary.png``,
@@ -78,6 +78,7 @@ class Settings:
     quick: bool = False
     model_opts: dict = field(default_factory=dict)  # extra train_model arguments (e.g. max_frames, max_iter)
     rerun_stale: bool = False  # recompute runs and models that other code made (see code_fingerprint)
+    restart: bool = True  # GIDRMBO starts again by itself when it loses the body (False: the paper's algorithm)
 
     @classmethod
     def quick_settings(cls, out, **kw) -> "Settings":
@@ -438,6 +439,7 @@ class RunSpec:
     code: str | None = None  # code_fingerprint() of the planning process
     cv_impl: str | None = None  # -cv trackers: "make_tracker" (kept in key(): earlier runs stay valid)
     data_sha256: str | None = None  # of the dataset's poses
+    restart: bool | None = None  # GIDRMBO: starts again by itself when it loses the body (None: baselines)
 
     def key(self) -> dict:
         """The run's identity: a run directory whose settings.key equals this is not recomputed."""
@@ -445,13 +447,14 @@ class RunSpec:
                 "tracker": self.tracker, "seed": int(self.seed), "budget": int(self.budget),
                 "dataset": Path(self.dataset).name, "resolution": list(self.resolution), "backend": self.backend,
                 "model_sha256": self.model_sha256, "mbo": self.mbo, "fine": self.fine, "cv_impl": self.cv_impl,
-                "data_sha256": self.data_sha256}
+                "data_sha256": self.data_sha256, **({} if self.restart is None else {"restart": bool(self.restart)})}
 
 
-def run_name(tracker: str, budget: int, seed: int, mbo: dict | None = None, fine: dict | None = None) -> str:
+def run_name(tracker: str, budget: int, seed: int, mbo: dict | None = None, fine: dict | None = None,
+             restart: bool | None = None) -> str:
     p = "" if mbo is None else f"_ls{mbo['n_ls']}-lns{mbo['n_lns']}-r{mbo['rounds']}" + "".join(
         f"-{k.replace('_', '')}{v}" for k, v in (fine or {}).items())
-    return f"{tracker}_b{budget}{p}_s{seed}"
+    return f"{tracker}_b{budget}{p}{'_restart' if restart else ''}_s{seed}"
 
 
 def is_done(spec: RunSpec, stale_ok: bool = True) -> bool:
@@ -524,6 +527,10 @@ def make_run_tracker(spec: RunSpec, scorer, model, fps: float | None = None):
         trk = GIDRMBOTracker(model, scorer, params=params, seed=spec.seed, fps=fps, **(spec.fine or {}))
         if trk.evaluations_per_frame != spec.budget:
             raise RuntimeError(f"gidrmbo: {trk.evaluations_per_frame} evaluations per frame, planned {spec.budget}")
+        if spec.restart:
+            from estimator.initialise import SelfStartingTracker
+
+            trk = SelfStartingTracker(trk, restart=True, seed=spec.seed)
         return trk
     return make_tracker(spec.tracker, scorer, None, budget=spec.budget, seed=spec.seed)
 
@@ -546,7 +553,8 @@ def run_one(spec: RunSpec, stale_ok: bool = True) -> str:
                 "frames": [0, int(ds.n_frames)], "resolution": list(spec.resolution),
                 "backend": scorer.backend_name, "scorer_body": body.name, "truth_body": spec.truth,
                 "trial": spec.trial, "seed": int(spec.seed), "budget": int(spec.budget), "kind": spec.kind,
-                "mbo": spec.mbo, "fine": spec.fine, "code": spec.code, "key": _jsonable(spec.key())}
+                "mbo": spec.mbo, "fine": spec.fine, "restart": spec.restart, "code": spec.code,
+                "key": _jsonable(spec.key())}
     write_run(spec.path, result, settings)
     return spec.path
 
@@ -577,17 +585,19 @@ def equal_budget(tracker: str) -> dict:
 
 def make_spec(out, kind: str, trial: str, truth: str, scorer: str, tracker: str, seed: int, budget: int,
               dataset: tuple, models: dict, resolution, backend: str, code: str, mbo: dict | None = None,
-              fine: dict | None = None) -> RunSpec:
+              fine: dict | None = None, restart: bool = True) -> RunSpec:
     """The RunSpec of one run on ``dataset`` = (path, sha256 of its poses), in
-    ``out/runs/{dataset}/{scorer}-{w}x{h}-{backend}/{run_name}``; ``models[kind]`` = (path, sha256)."""
+    ``out/runs/{dataset}/{scorer}-{w}x{h}-{backend}/{run_name}``; ``models[kind]`` = (path, sha256).
+    ``restart``: GIDRMBO starts again by itself when it loses the body (ignored for the baselines)."""
     ds, dsha = dataset
+    restart = bool(restart) if tracker == "gidrmbo" else None
     mpath, msha = models[model_kind(trial)] if tracker == "gidrmbo" else (None, None)
     res = tuple(int(v) for v in resolution)
     path = Path(out) / "runs" / Path(ds).name / f"{scorer}-{res[0]}x{res[1]}-{backend}" / run_name(
-        tracker, budget, seed, mbo, fine)
+        tracker, budget, seed, mbo, fine, restart)
     cv_impl = "make_tracker" if tracker.endswith("-cv") else None
     return RunSpec(kind, trial, truth, scorer, tracker, int(seed), int(budget), str(ds), str(path), res, backend,
-                   None if mpath is None else str(mpath), msha, mbo, fine, code, cv_impl, dsha)
+                   None if mpath is None else str(mpath), msha, mbo, fine, code, cv_impl, dsha, restart)
 
 
 def plan(s: Settings, datasets: dict, models: dict, bodies: list[str], code: str | None = None) -> list[RunSpec]:
@@ -601,7 +611,7 @@ def plan(s: Settings, datasets: dict, models: dict, bodies: list[str], code: str
 
     def add(kind, trial, truth, scorer, tracker, seed, budget, mbo=None, fine=None):
         spec = make_spec(s.out, kind, trial, truth, scorer, tracker, seed, budget, datasets[(trial, truth)], models,
-                         s.resolution, s.backend, code, mbo, fine)
+                         s.resolution, s.backend, code, mbo, fine, s.restart)
         specs.setdefault(spec.path, spec)
 
     for trial in s.trials:

@@ -216,8 +216,10 @@ def run_estimation(dataset_dir, out, tracker: str = "gidrmbo", model_path=None, 
     The scorer's body is ``subject`` (default: the dataset's subject), coarse by default. ``paper_search``
     runs GIDRMBO's search as the paper has it (:data:`PAPER_SEARCH`; with a ``--root absolute`` model, the
     paper's setting). ``init='auto'`` starts GIDRMBO from the first frame's silhouettes alone; ``restart``
-    lets it start again by itself when it loses the body (default: with ``init='auto'`` only;
-    :mod:`estimator.initialise`).
+    lets it start again by itself when it loses the body (:mod:`estimator.initialise`; default: on for
+    GIDRMBO, except for the paper's setting, ``paper_search`` with ``init='truth'``). Measured on
+    walk-1..3 (truth S1, 12 seeds, 50 frames): 36.2 -> 33.4 mm mean, worst frame 172 -> 120 mm, at 152-159
+    instead of 149 evaluations per frame.
     """
     out = Path(out)
     with atomic.DirLock(out):  # held from the first check to the last file: a second writer is refused
@@ -232,7 +234,9 @@ def _estimate(dataset_dir, out, tracker, model_path, frames, resolution, backend
 
     if init not in INIT_MODES:
         raise ValueError(f"--init: expected one of {', '.join(INIT_MODES)}, got {init!r}")
-    restart = init == "auto" if restart is None else bool(restart)
+    if restart is None:  # the product's default: GIDRMBO re-starts; the paper's search alone does not
+        restart = tracker == "gidrmbo" and (init == "auto" or not paper_search)
+    restart = bool(restart)
     if (init == "auto" or restart) and tracker != "gidrmbo":
         raise ValueError(f"--init auto / --restart: needs --tracker gidrmbo (its model's training poses seed the "
                          f"search), got {tracker!r}")

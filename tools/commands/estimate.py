@@ -57,7 +57,8 @@ def register(sub) -> None:
 
     p.add_argument("--restart", action=argparse.BooleanOptionalAction, default=None,
                    help="start again from the silhouettes by itself when the body is lost (F low for several frames, "
-                        "or the silhouettes away from the estimate); default: on with --init auto, off with truth")
+                        "or the silhouettes away from the estimate), its cost counted in the run's evaluations; default: on for "
+                        "gidrmbo (off with --paper-search and --init truth, the paper's setting)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="run directory to write")
     p.add_argument("--quiet", action="store_true")

@@ -7,6 +7,8 @@
 """
 from __future__ import annotations
 
+import argparse
+
 import dataclasses
 import json
 import sys
@@ -40,7 +42,8 @@ def _common(args, trackers) -> dict:
             kw["data_resolution"] = parse_resolution(args.data_resolution)
         except ValueError as exc:
             raise ValueError(str(exc).replace("--resolution", "--data-resolution")) from None
-    kw.update(backend=args.backend, workers=args.workers, progress=not args.quiet, rerun_stale=args.rerun_stale)
+    kw.update(backend=args.backend, workers=args.workers, progress=not args.quiet, rerun_stale=args.rerun_stale,
+              restart=args.restart)
     return kw
 
 
@@ -212,4 +215,7 @@ def _common_options(e, quick: str, trackers: str, trials: str, frames: str, data
                    help="recompute the runs (and retrain the models) that other code made: each records a "
                         "fingerprint of estimator/, render/, scenes/ and the tools that decide its numbers "
                         "(default: reuse them, with a note)")
+    e.add_argument("--restart", action=argparse.BooleanOptionalAction, default=True,
+                   help="GIDRMBO starts again by itself when it loses the body, its cost counted in its evaluations "
+                        "per frame (default: on; --no-restart: the paper's algorithm alone)")
     e.add_argument("--quiet", action="store_true", help="no progress bars or messages")
