@@ -16,7 +16,9 @@ Pure math over the scorer's objective, no I/O:
 - :class:`SelfStartingTracker`: wraps GIDRMBO (or :class:`estimator.activities.MultiActivityTracker`):
   ``start(observation)`` starts from the silhouettes alone; every ``step`` checks :class:`LostTrack`
   and starts again by itself. The frames and evaluation cost of the start and of each re-start are in
-  ``starts_`` and are counted in ``evaluations`` (so the budget comparison includes them).
+  ``starts_`` and are counted in ``evaluations`` (so the budget comparison includes them). On the first
+  frame seen after a blackout of ``gap_frames`` (5) or more frames it searches at once (reason 'gap') and
+  keeps the better of that and the tracker's own step.
 """
 from __future__ import annotations
 
@@ -237,8 +239,10 @@ class SelfStartingTracker:
     """
 
     def __init__(self, inner, params: StartParams = StartParams(), lost: LostTrack | None = None,
-                 restart: bool = True, seed: int = 0, budget_factor: float = 1.5, horizon: int = 10):
+                 restart: bool = True, seed: int = 0, budget_factor: float = 1.5, horizon: int = 10,
+                 gap_frames: int = 5):
         self.inner, self.params, self.restart, self.seed = inner, params, bool(restart), seed
+        self.gap_frames = int(gap_frames)
         self.budget_factor, self.horizon = float(budget_factor), int(horizon)
         # the default GIDRMBO budget per frame: the (current activity's) full search
         self.base_per_frame_ = getattr(inner, "trackers", [inner])[0].evaluations_per_frame
@@ -278,6 +282,7 @@ class SelfStartingTracker:
     def _reset(self) -> None:
         self.rng_ = np.random.default_rng(self.seed + 7919)
         self.start_evaluations_, self.starts_, self.frame_ = 0, [], 0
+        self.unseen_ = 0  # frames in a row without any observation (a blackout)
         self.lost.reset()
 
     def _search(self, observation, reason: str) -> StartResult | None:
@@ -319,13 +324,19 @@ class SelfStartingTracker:
     def step(self, observation) -> np.ndarray:
         self.frame_ += 1
         y = self.inner.step(observation)
-        if not self.restart or not self.inner.scorer.valid.any():
+        if not self.inner.scorer.valid.any():
+            self.unseen_ += 1
+            return y
+        gap, self.unseen_ = self.unseen_, 0
+        if not self.restart:
             return y
         F = self.history_[-1].get("F") if self.history_ else None
         centre = silhouette_centre(observation, self.inner.scorer.cameras)
         offset = None if centre is None else float(np.linalg.norm(y[0:2] - centre[0:2]))
-        if self.lost.update(F, offset) and self._affordable():
-            reason = "offset" if self.lost.far >= self.lost.offset_patience else "F"
+        lost = self.lost.update(F, offset)
+        if (lost or gap >= self.gap_frames > 0) and self._affordable():
+            # after a blackout of gap_frames or more the body has moved on unseen: search at once
+            reason = ("offset" if self.lost.far >= self.lost.offset_patience else "F") if lost else "gap"
             res = self._search(observation, reason)
             if res is not None and (F is None or res.F > F or reason == "offset"):
                 self._resume(res)

@@ -101,3 +101,33 @@ def test_init_auto_needs_gidrmbo(workdir, capsys):
     err = capsys.readouterr().err.strip()
     assert "--init auto" in err and "\n" not in err
     assert not (workdir / "x").exists()
+
+
+def test_after_a_blackout_it_searches_at_once_and_is_on_the_body(workdir):
+    """Every camera blocked for 9 frames: on the first frame seen again the tracker searches at once
+    (reason 'gap', paid from the budget) and is on the body in that frame; with gap_frames=0 it does not."""
+    from estimator.gidrm import GIDRM
+    from estimator.initialise import SelfStartingTracker
+    from render.scorer import Scorer
+    from scenes.body import get_body
+    from tools.dataset import open_dataset
+    from tools.experiments import track
+    from estimator.trackers import make_tracker
+
+    ds = open_dataset(workdir / "ds0")
+    body = get_body("S1", coarse=True)
+    blackout = lambda t, masks: [None] * len(masks) if 6 <= t < 15 else masks  # noqa: E731
+    runs = {}
+    with Scorer(body, ds.cameras, resolution=(160, 120), backend="cpu") as scorer:
+        for gap_frames in (5, 0):
+            trk = SelfStartingTracker(make_tracker("gidrmbo", scorer, GIDRM.load(workdir / "model.npz"), fps=ds.fps),
+                                      gap_frames=gap_frames)
+            runs[gap_frames] = (track(ds, trk, 0, ds.n_frames, body.skeleton, progress=False, occlude=blackout),
+                                trk.starts_)
+    res, starts = runs[5]
+    gap = [s for s in starts if s["reason"] == "gap"]
+    assert [s["frame"] for s in gap] == [15], starts
+    assert res["evaluations"][15] >= gap[0]["evaluations"]  # paid in the frame it was made
+    assert (res["evaluations"][6:15] == 0).all()  # blackout frames cost nothing
+    assert res["errors_mm"][15] < 100.0, res["errors_mm"].round()
+    assert not any(s["reason"] == "gap" for s in runs[0][1])
