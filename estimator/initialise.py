@@ -29,15 +29,21 @@ import numpy as np
 from scenes import layout
 
 
-def silhouette_centroid(mask) -> np.ndarray | None:
-    """Centroid (u, v) px of a binary mask (H, W), pixel centres at integers; None when empty."""
+def silhouette_centroid(mask, max_side: int = 160) -> np.ndarray | None:
+    """Centroid (u, v) px of a binary mask (H, W), pixel centres at integers; None when empty. A mask
+    larger than ``max_side`` px on its shorter side is read at every k-th pixel (k chosen so that at
+    most ``max_side`` remain; the centroid is then exact to about k px), so that the lost-track test
+    costs a fraction of a millisecond per view on every frame."""
     if mask is None:
         return None
     m = np.asarray(mask, dtype=bool)
-    if not m.any():
+    k = max(1, min(m.shape) // int(max_side))
+    m = m[::k, ::k]
+    cols, rows = np.count_nonzero(m, axis=0), np.count_nonzero(m, axis=1)
+    n = int(cols.sum())
+    if n == 0:
         return None
-    v, u = np.nonzero(m)
-    return np.array([u.mean(), v.mean()])
+    return k * np.array([cols @ np.arange(m.shape[1]), rows @ np.arange(m.shape[0])], dtype=np.float64) / n
 
 
 def triangulate_rays(centres: np.ndarray, directions: np.ndarray) -> np.ndarray:
