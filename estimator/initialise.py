@@ -16,9 +16,12 @@ Pure math over the scorer's objective, no I/O:
 - :class:`SelfStartingTracker`: wraps GIDRMBO (or :class:`estimator.activities.MultiActivityTracker`):
   ``start(observation)`` starts from the silhouettes alone; every ``step`` checks :class:`LostTrack`
   and starts again by itself. The frames and evaluation cost of the start and of each re-start are in
-  ``starts_`` and are counted in ``evaluations`` (so the budget comparison includes them). On the first
+  ``starts_`` (with ``taken``: whether the track went on from it, and ``track_F``: the track's own F in
+  that frame) and are counted in ``evaluations`` (so the budget comparison includes them). On the first
   frame seen after a blackout of ``gap_frames`` (5) or more frames it searches at once (reason 'gap') and
-  keeps the better of that and the tracker's own step.
+  keeps the better of that and the tracker's own step. A re-start is taken only when it scores higher
+  than the track; one that the offset test asked for and that scored lower turns the offset test off
+  for ``offset_mute`` (30) frames (the silhouettes' centre is then off the body: a long shadow).
 """
 from __future__ import annotations
 
@@ -246,9 +249,9 @@ class SelfStartingTracker:
 
     def __init__(self, inner, params: StartParams = StartParams(), lost: LostTrack | None = None,
                  restart: bool = True, seed: int = 0, budget_factor: float = 1.5, horizon: int = 10,
-                 gap_frames: int = 5):
+                 gap_frames: int = 5, offset_mute: int = 30):
         self.inner, self.params, self.restart, self.seed = inner, params, bool(restart), seed
-        self.gap_frames = int(gap_frames)
+        self.gap_frames, self.offset_mute = int(gap_frames), int(offset_mute)
         self.budget_factor, self.horizon = float(budget_factor), int(horizon)
         # the default GIDRMBO budget per frame: the (current activity's) full search
         self.base_per_frame_ = getattr(inner, "trackers", [inner])[0].evaluations_per_frame
@@ -289,6 +292,7 @@ class SelfStartingTracker:
         self.rng_ = np.random.default_rng(self.seed + 7919)
         self.start_evaluations_, self.starts_, self.frame_ = 0, [], 0
         self.unseen_ = 0  # frames in a row without any observation (a blackout)
+        self.offset_muted_until_ = 0  # frame until which the offset test is off
         self.lost.reset()
 
     def _search(self, observation, reason: str) -> StartResult | None:
@@ -301,7 +305,7 @@ class SelfStartingTracker:
         if res is not None:
             self.start_evaluations_ += res.evaluations
             self.starts_.append({"frame": self.frame_, "evaluations": res.evaluations, "F": res.F,
-                                 "reason": reason, "activity": res.model_index})
+                                 "reason": reason, "activity": res.model_index, "taken": True})
         return res
 
     def _resume(self, res: StartResult) -> None:
@@ -339,13 +343,22 @@ class SelfStartingTracker:
         F = self.history_[-1].get("F") if self.history_ else None
         centre = silhouette_centre(observation, self.inner.scorer.cameras)
         offset = None if centre is None else float(np.linalg.norm(y[0:2] - centre[0:2]))
+        if self.frame_ < self.offset_muted_until_:  # the silhouettes' centre misled the last re-start
+            offset = None
         lost = self.lost.update(F, offset)
         if (lost or gap >= self.gap_frames > 0) and self._affordable():
             # after a blackout of gap_frames or more the body has moved on unseen: search at once
             reason = ("offset" if self.lost.far >= self.lost.offset_patience else "F") if lost else "gap"
             res = self._search(observation, reason)
-            if res is not None and (F is None or res.F > F or reason == "offset"):
+            taken = res is not None and (F is None or res.F > F)
+            if res is not None:
+                self.starts_[-1].update(taken=bool(taken), track_F=None if F is None else float(F))
+            if taken:
                 self._resume(res)
                 y = res.y.copy()
+            elif reason == "offset":
+                # the silhouettes' centre is off the body (a shadow, a second blob): a search placed there
+                # scores worse than the track, so stop trusting the centre for a while
+                self.offset_muted_until_ = self.frame_ + self.offset_mute
             self.lost.reset()
         return y

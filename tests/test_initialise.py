@@ -131,3 +131,31 @@ def test_after_a_blackout_it_searches_at_once_and_is_on_the_body(workdir):
     assert (res["evaluations"][6:15] == 0).all()  # blackout frames cost nothing
     assert res["errors_mm"][15] < 100.0, res["errors_mm"].round()
     assert not any(s["reason"] == "gap" for s in runs[0][1])
+
+
+def test_a_long_shadow_does_not_pull_the_track_off_the_body(workdir):
+    """A shadow twice the body's height moves the silhouettes' centre off the body: the offset test then
+    asks for a re-start placed there, which scores lower than the track and is refused (and the offset
+    test is muted), so the track stays on the body."""
+    from estimator.gidrm import GIDRM
+    from estimator.initialise import SelfStartingTracker
+    from render.scorer import Scorer
+    from scenes.body import get_body
+    from tools import inject as inj
+    from tools.dataset import open_dataset
+    from tools.experiments import track
+    from estimator.trackers import make_tracker
+
+    out = workdir / "shadow"
+    if not out.exists():
+        inj.inject("noise", workdir / "ds0", out, which="shadow", strength=2.0, seed=0)
+    ds = open_dataset(out)
+    body = get_body("S1", coarse=True)
+    with Scorer(body, ds.cameras, resolution=(160, 120), backend="cpu") as scorer:
+        trk = SelfStartingTracker(make_tracker("gidrmbo", scorer, GIDRM.load(workdir / "model.npz"), fps=ds.fps))
+        res = track(ds, trk, 0, ds.n_frames, body.skeleton, progress=False)
+    restarts = [s for s in trk.starts_ if s["reason"] != "start"]
+    assert any(s["reason"] == "offset" and not s["taken"] for s in restarts), restarts  # asked for, refused
+    for s in restarts:  # a re-start is taken exactly when it scores higher than the track's own step
+        assert s["taken"] == (s["F"] > s["track_F"]), s
+    assert res["errors_mm"].mean() < 80.0, res["errors_mm"].round()

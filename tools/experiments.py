@@ -133,7 +133,8 @@ def _fill_run(tmp: Path, result: dict, settings: dict) -> None:
            "seconds": result["seconds"], "seconds_per_frame": result["seconds"] / max(frames, 1)}
     if "starts" in result:  # the start's and every re-start's cost, counted in the budget comparison
         doc["starts"] = result["starts"]
-        doc["restart_frames"] = [int(s["frame"]) for s in result["starts"] if s["reason"] != "start"]
+        doc["restart_frames"] = [int(s["frame"]) for s in result["starts"]  # the re-starts it went on from
+                                 if s["reason"] != "start" and s.get("taken", True)]
         doc["evaluations_per_frame_with_starts"] = float(np.sum(result["evaluations"]) / max(frames, 1))
     if "activities" in result:  # the activity the tracker believes in, per frame (and the truth, if known)
         from tools.activities import activity_accuracy, switch_delays
