@@ -125,3 +125,18 @@ def test_gidrmbo_restarts_by_default_and_the_papers_setting_does_not(workdir):
         assert main(argv + (extra if "--tracker" in extra else ["--tracker", "gidrmbo", *extra])) == 0
     restart = {name: read_run(workdir / f"rs_{name}")["settings"]["restart"] for name in cases}
     assert restart == {"default": True, "paper": False, "off": False, "pf": False}
+
+
+def test_bench_tracker_compares_every_tracker_at_one_budget(workdir, capsys):
+    assert main(["bench", "tracker", "--dataset", str(workdir / "ds"), "--model", str(workdir / "model.npz"),
+                 "--frames", "4", "--repeats", "1", "--json", "--no-progress"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    labels = ["gidrmbo", "gidrmbo --no-restart", "pf", "apf", "gpf"]
+    assert list(res["frames_per_s"]) == labels and res["frames"] == 4
+    for k in labels:
+        assert res["frames_per_s"][k] > 0 and res["results"][k]["evaluations_per_frame"] == res["budget"]
+    assert res["ratio_vs_gidrmbo_no_restart"]["gidrmbo --no-restart"] == 1.0
+    # nothing is lost in 4 frames: the re-start logic leaves GIDRMBO's estimates as they are
+    assert res["results"]["gidrmbo"]["mean_mm"] == res["results"]["gidrmbo --no-restart"]["mean_mm"]
+    assert main(["bench", "tracker", "--dataset", str(workdir / "ds"), "--frames", "4"]) == 2
+    assert "--model" in capsys.readouterr().err

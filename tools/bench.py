@@ -1,4 +1,5 @@
-"""Side-by-side benchmarks. ``bench_scorer``: hypotheses per second of every scorer backend.
+"""Side-by-side benchmarks. ``bench_scorer``: hypotheses per second of every scorer backend;
+``bench_tracker``: frames per second of every tracker at one budget.
 
 One hypothesis = one 40-dim pose scored in every view (3 views of the humaneva3 rig). The
 hypotheses are a tracker's (:func:`render.backends.auto.workload`): Gaussian perturbations (root
@@ -219,4 +220,96 @@ def format_scorer(res: dict) -> str:
                      f"between stages): {parts}")
     for b, why in res["skipped"].items():
         lines.append(f"skipped {b}: {why}")
+    return "\n".join(lines)
+
+
+# --- trackers ------------------------------------------------------------------------------------------
+# what `bench tracker` compares: (label, tracker name, wrapped in the re-start logic)
+TRACKER_VARIANTS = (("gidrmbo", "gidrmbo", True), ("gidrmbo --no-restart", "gidrmbo", False),
+                    ("pf", "pf", False), ("apf", "apf", False), ("gpf", "gpf", False))
+
+
+def _demo_inputs(workdir, fps: float, frames: int, seed: int):
+    """The demo's inputs in ``workdir``: walk-loop seen by humaneva3 at 640x480, and a GIDRM trained on
+    another lap (the defaults of `gidrmbo train`)."""
+    from pathlib import Path
+
+    from tools.generation import generate_dataset
+    from tools.training import train_model
+    from scenes.presets import make_scene
+
+    d = Path(workdir) / "dataset"
+    generate_dataset(d, scene="walk-loop", frames=frames, fps=fps, seed=seed + 1, progress=False)
+    model = train_model(make_scene("walk-loop", fps=fps, seed=seed), fps=fps, seed=0)
+    return d, model
+
+
+def bench_tracker(dataset=None, model=None, frames: int = 50, repeats: int = 3, backend: str = "cpu",
+                  resolution=(160, 120), seed: int = 0, progress: bool = True) -> dict:
+    """Frames per second of every tracker (:data:`TRACKER_VARIANTS`) at GIDRMBO's budget, side by side on
+    one dataset held in memory (reading excluded), the scorer shared. ``dataset``/``model`` default to the
+    demo's (walk-loop, rendered and trained in a temporary folder). The repeats go round the trackers in
+    turn, so a change of the machine's load hits them alike; the best repeat counts."""
+    import tempfile
+
+    from tqdm.auto import tqdm
+
+    from estimator.gidrm import GIDRM
+    from estimator.initialise import SelfStartingTracker
+    from estimator.trackers import make_tracker
+    from render.scorer import Scorer
+    from scenes.body import get_body
+    from tools.dataset import open_dataset
+    from tools.experiments import track
+
+    with tempfile.TemporaryDirectory(prefix="gidrmbo-bench-") as tmp:
+        if dataset is None:
+            dataset, built = _demo_inputs(tmp, 30.0, frames + 1, seed)
+            model = built if model is None else model
+        if model is None:
+            raise ValueError("--model: a dataset of your own needs its GIDRM model (gidrmbo train)")
+        model = GIDRM.load(model) if not isinstance(model, GIDRM) else model
+        ds = open_dataset(dataset).load()
+        stop = min(ds.n_frames, frames + 1)
+        if stop < 3:
+            raise ValueError(f"--frames: expected at least 2 tracked frames, the dataset has {ds.n_frames}")
+        body = get_body(ds.subject, coarse=True)
+        best = {label: 0.0 for label, _, _ in TRACKER_VARIANTS}
+        facts: dict = {}
+        with Scorer(body, ds.cameras, resolution=resolution, backend=backend) as scorer:
+            budget = make_tracker("gidrmbo", scorer, model).evaluations_per_frame
+            bar = tqdm(total=repeats * len(TRACKER_VARIANTS), desc="bench tracker", unit="run",
+                       disable=(not progress) or None)
+            for _ in range(repeats):
+                for label, name, restart in TRACKER_VARIANTS:
+                    trk = make_tracker(name, scorer, model, budget=budget, seed=seed, fps=ds.fps)
+                    if restart:
+                        trk = SelfStartingTracker(trk, restart=True, seed=seed)
+                    r = track(ds, trk, 0, stop, body.skeleton, progress=False)
+                    best[label] = max(best[label], (stop - 1) / r["seconds"])
+                    facts[label] = {"mean_mm": float(r["errors_mm"][1:].mean()),
+                                    "evaluations_per_frame": float(np.mean(r["evaluations"][1:]))}
+                    bar.update()
+            bar.close()
+            backend_name = scorer.backend_name
+    ref = best["gidrmbo --no-restart"]
+    return {"frames": int(stop - 1), "repeats": int(repeats), "backend": backend_name,
+            "resolution": list(resolution), "budget": int(budget), "cpu_count": os.cpu_count(),
+            "machine": platform.machine(), "dataset": str(dataset),
+            "frames_per_s": best, "ratio_vs_gidrmbo_no_restart": {k: v / ref for k, v in best.items()},
+            "hyp_per_s": {k: best[k] * facts[k]["evaluations_per_frame"] for k in best},
+            "results": facts}
+
+
+def format_tracker(res: dict) -> str:
+    """A plain-text table of a ``bench_tracker`` result."""
+    w, h = res["resolution"]
+    lines = [f"tracker benchmark: {res['frames']} frames, {res['backend']} scorer at {w}x{h}, budget "
+             f"{res['budget']} evaluations per frame, best of {res['repeats']} repeats; {res['cpu_count']} CPUs "
+             f"({res['machine']})",
+             f"{'tracker':<22}{'frames/s':>10}{'x no-restart':>14}{'evals/frame':>13}{'hyp/s':>10}{'mean mm':>9}"]
+    for k, fps in res["frames_per_s"].items():
+        f = res["results"][k]
+        lines.append(f"{k:<22}{fps:>10.1f}{res['ratio_vs_gidrmbo_no_restart'][k]:>13.2f}x"
+                     f"{f['evaluations_per_frame']:>13.0f}{res['hyp_per_s'][k]:>10,.0f}{f['mean_mm']:>9.1f}")
     return "\n".join(lines)

@@ -1,4 +1,4 @@
-"""`gidrmbo bench scorer [--json]`: side-by-side speed of the projection scorer backends."""
+"""`gidrmbo bench scorer|tracker [--json]`: side-by-side speed of the scorer backends, and of the trackers."""
 from __future__ import annotations
 
 
@@ -24,8 +24,28 @@ def bench_scorer_cmd(args) -> int:
     return 0
 
 
+def bench_tracker_cmd(args) -> int:
+    import json
+
+    from tools.bench import bench_tracker, format_tracker
+
+    if args.frames < 2 or args.repeats < 1:
+        raise ValueError("--frames must be >= 2 and --repeats >= 1")
+    if args.dataset and not args.model:
+        raise ValueError("--model: a dataset of your own needs its GIDRM model (gidrmbo train)")
+    try:
+        w, h = (int(x) for x in args.resolution.lower().split("x"))
+    except ValueError:
+        raise ValueError(f"--resolution: expected WIDTHxHEIGHT in px, e.g. 160x120, got {args.resolution!r}") from None
+    res = bench_tracker(args.dataset, args.model, frames=args.frames, repeats=args.repeats, backend=args.backend,
+                        resolution=(w, h), seed=args.seed, progress=not args.no_progress)
+    print(json.dumps(res, indent=2) if args.json else format_tracker(res))
+    return 0
+
+
 def register(sub) -> None:
-    p = sub.add_parser("bench", help="benchmarks (hypotheses per second of the scorer backends)")
+    p = sub.add_parser("bench", help="benchmarks (hypotheses per second of the scorer backends, frames "
+                                           "per second of the trackers)")
     bsub = p.add_subparsers(dest="bench", metavar="WHAT")
     s = bsub.add_parser("scorer", help="cpu / gl (device FK) / gl host FK / gl one at a time / reference (pyrender), "
                                        "side by side, with batch sizes up to 65,536 and gl's time per stage")
@@ -42,3 +62,19 @@ def register(sub) -> None:
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
     s.set_defaults(func=bench_scorer_cmd)
     p.set_defaults(func=lambda args: (p.print_help(), 1)[1])
+    t = bsub.add_parser("tracker", help="frames per second of gidrmbo (with and without re-starts), pf, apf and gpf "
+                                        "at GIDRMBO's budget, side by side on one dataset held in memory")
+    t.add_argument("--dataset", help="dataset to track (default: the demo's walk-loop, rendered in a temporary folder)")
+    t.add_argument("--model", help="GIDRM model of --dataset (default: trained on another lap of walk-loop)")
+    t.add_argument("--frames", type=int, default=50, help="tracked frames (default 50)")
+    t.add_argument("--repeats", type=int, default=3, help="repeats, round the trackers in turn; the best counts "
+                                                        "(default 3)")
+    from render.backends import CHOICES as BACKEND_CHOICES
+
+    t.add_argument("--backend", default="cpu", choices=BACKEND_CHOICES, help="scorer backend (default cpu)")
+    t.add_argument("--resolution", default="160x120", help="scoring resolution WIDTHxHEIGHT px (default 160x120)")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--json", action="store_true", help="print the result as JSON (keys frames_per_s, "
+                                                      "ratio_vs_gidrmbo_no_restart)")
+    t.add_argument("--no-progress", action="store_true", help="no progress bar")
+    t.set_defaults(func=bench_tracker_cmd)
