@@ -291,6 +291,18 @@ def _pick_map(names: list[str], joint_map, where: str, parents, rest) -> tuple[s
 
 
 
+def strip_namespaces(names: list[str]) -> tuple[list[str], str | None]:
+    """Joint names without the namespace an exporter put before them ("mixamorig:Hips", "Character1:Hips"
+    -> "Hips"): the text after the last ':' of each name, when that leaves the names distinct. Returns the
+    names and the namespace removed (the first one, or None when nothing was removed)."""
+    if not any(":" in n for n in names):
+        return list(names), None
+    short = [n.rsplit(":", 1)[-1] for n in names]
+    if len(set(short)) != len(short) or not all(short):
+        return list(names), None
+    return short, next(n.rsplit(":", 1)[0] for n in names if ":" in n)
+
+
 def is_reference_line(bvh: BvhFile) -> bool:
     """True when the first motion line is a reference pose written before the take, as in the CMU
     cgspeed conversions: its position channels equal the next line's, and its rotations are few
@@ -316,6 +328,8 @@ def read_bvh(path, joint_map=None, units: str = "auto", up: str = "y", reference
     :data:`BVH_UNITS` or ``"auto"`` (the unit that makes thigh + shank closest to 850 mm).
     ``reference_line``: "auto" drops a first motion line that is a reference pose, not part of the
     take (:func:`is_reference_line`; ``meta["reference_line_dropped"]``), "keep" keeps every line.
+    Joint names in a namespace ("mixamorig:LeftArm") are matched without it (:func:`strip_namespaces`;
+    ``meta["namespace_stripped"]``), unless ``joint_map`` is a dict (which names the file's joints).
     """
     path = Path(path)
     if reference_line not in ("auto", "keep"):
@@ -324,6 +338,11 @@ def read_bvh(path, joint_map=None, units: str = "auto", up: str = "y", reference
     dropped = reference_line == "auto" and is_reference_line(bvh)
     if dropped:
         bvh = replace(bvh, frames=bvh.frames[1:])
+    names, namespace = strip_namespaces(bvh.names)  # Mixamo, MotionBuilder: "mixamorig:Hips"
+    if namespace is not None and not isinstance(joint_map, dict):  # a map of the user's names their own
+        bvh = replace(bvh, names=names)
+    else:
+        namespace = None
     rest = np.zeros((len(bvh.names), 3))
     for j, p in enumerate(bvh.parents):
         rest[j] = bvh.offsets[j] + (rest[p] if p >= 0 else 0.0)
@@ -374,7 +393,8 @@ def read_bvh(path, joint_map=None, units: str = "auto", up: str = "y", reference
                       {"format": "bvh", "joint_map": mname, "units": units, "up": up, "loop": "none",
                        "axes_to_project": C.tolist(), **({"aim_fallbacks": res.fallbacks} if res.fallbacks else {}),
                        **({"ignored_frame_lines": bvh.ignored_frame_lines} if bvh.ignored_frame_lines else {}),
-                       **({"reference_line_dropped": True} if dropped else {})})
+                       **({"reference_line_dropped": True} if dropped else {}),
+                       **({"namespace_stripped": namespace} if namespace is not None else {})})
     return take, jmap
 
 

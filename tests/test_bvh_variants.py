@@ -229,3 +229,26 @@ def test_every_cgspeed_take_loses_its_reference_line():
     for name in CGSPEED_TAKES:
         take, _ = read_bvh(CGSPEED / name)
         assert take.meta.get("reference_line_dropped"), name
+
+
+@pytest.mark.parametrize("namespace", ["mixamorig:", "Character1:", "rig:mixamorig1:"])
+def test_namespaced_joint_names_import_as_the_plain_ones(tmp_path, namespace):
+    """Mixamo and MotionBuilder exports put a namespace before every joint name ("mixamorig:Hips");
+    the joint maps match the names without it, and the poses are those of the plain file."""
+    vals = cmu_motion(still_fingers=False)
+    plain = write_bvh(tmp_path / "plain.bvh", *variant(), vals)
+    spec, src = variant({n: namespace + n for n, _, _ in CMU if not n.endswith("_end")})
+    assert all(n.startswith(namespace) for n, _, _ in spec)
+    ns = write_bvh(tmp_path / "namespaced.bvh", spec, src, vals)
+    a, b = _load(plain), _load(ns)
+    assert b.meta["joint_map"] == "cmu" and b.meta["namespace_stripped"] == namespace[:-1]
+    assert "namespace_stripped" not in a.meta
+    assert np.max(np.abs(a.poses - b.poses)) < 1e-9
+
+
+def test_names_that_a_namespace_alone_tells_apart_are_kept(tmp_path):
+    from scenes.bvh import strip_namespaces
+
+    assert strip_namespaces(["a:Hips", "b:Hips"]) == (["a:Hips", "b:Hips"], None)
+    assert strip_namespaces(["Hips", "Spine"]) == (["Hips", "Spine"], None)
+    assert strip_namespaces(["x:Hips", "x:Spine", "Head"]) == (["Hips", "Spine", "Head"], "x")
