@@ -144,6 +144,9 @@ class MultiActivityTracker:
         self.n_probes, self.margin, self.switch_after = int(probes), float(margin), int(switch_after)
         if self.n_probes < 0 or self.switch_after < 1:
             raise ValueError(f"probes >= 0 and switch_after >= 1 expected, got {probes}, {switch_after}")
+        # no left/right swap sample here: measured on the 15 fps mixed scene, activity right in 78 % of the
+        # frames with it against 89 % without (a standing body believed turning); equal at 30 fps (87 %)
+        tracker_opts = {"swap_check": False, **tracker_opts}
         self.trackers = [GIDRMBOTracker(m, scorer, seed=seed + 101 * k, fps=fps, **tracker_opts)
                          for k, m in enumerate(self.models)]
         self.probe_trackers = [GIDRMBOTracker(m, scorer, params=probe_params, h_bar=0, h_root=0, keep_previous=False,

@@ -115,6 +115,12 @@ class GIDRMBOTracker(_Tracker):
     Defaults h_root = h_bar = 8 (149 evaluations per frame in all, as before): walk-1..3 35.0 mm mean,
     85 mm worst frame, against 56.4 / 342 mm with 16 fine-tuning samples and no root-only ones.
 
+    ``swap_check`` (default on): the first of the ``h_bar`` fine-tuning samples is the estimate's
+    left/right swap (:func:`scenes.layout.mirror`: legs and arms exchanged, the root kept), so a track
+    whose legs went the wrong way round is put right as soon as the silhouettes prefer the other way.
+    Measured with re-starts on: the legs right way round on the ambiguous frames of walk-1..3 (8 seeds)
+    94.3 -> 97.5 %; walk-1..3 and jog-1..2 (12 seeds) 33.4 -> 33.2 mm and 84.2 -> 86.4 mm (seed noise).
+
     ``keep_previous=False`` drops eq. 22 from both manifold searches: each returns the manifold's own best
     point even when the previous estimate scores higher (how :mod:`estimator.activities` asks how well a
     manifold explains a frame); it also saves one evaluation per search.
@@ -123,8 +129,9 @@ class GIDRMBOTracker(_Tracker):
     def __init__(self, model, scorer, params: MBOParams = MBOParams(), h_bar: int = 8,
                  sigma_fine: np.ndarray | None = None, seed: int = 0, fps: float | None = None,
                  h_root: int = 8, sigma_root: np.ndarray | None = None, anchor: str = "data",
-                 keep_previous: bool = True):
+                 keep_previous: bool = True, swap_check: bool = True):
         super().__init__(scorer, seed)
+        self.swap_check = bool(swap_check)
         self.keep_previous = bool(keep_previous)  # False: no eq. 22 (a probe of the manifold's own best fit)
         if anchor not in ("data", "latent"):
             raise ValueError(f"anchor: expected 'data' or 'latent', got {anchor!r}")
@@ -143,9 +150,13 @@ class GIDRMBOTracker(_Tracker):
     def evaluations_per_frame(self) -> int:
         return 2 * self.params.evaluations_per_call() - (1 if self.keep_previous else 2) + self.h_bar + self.h_root
 
-    def _refine(self, y: np.ndarray, F_y: float, n: int, sigma: np.ndarray) -> tuple[np.ndarray, float]:
-        """Best of y and n samples from N(y, diag(sigma^2)) (clipped to the limits)."""
+    def _refine(self, y: np.ndarray, F_y: float, n: int, sigma: np.ndarray, swap: bool = False
+                ) -> tuple[np.ndarray, float]:
+        """Best of y and n samples from N(y, diag(sigma^2)) (clipped to the limits); with ``swap`` the
+        first of the n is y's left/right mirror instead (legs and arms swapped, the root kept)."""
         samples = layout.clip_to_limits(y + self.rng_.normal(size=(n, layout.STATE_DIM)) * sigma)
+        if swap and n:
+            samples[0] = layout.mirror(y)
         Fs = self._score(samples)
         j = int(np.argmax(Fs))
         return (samples[j], float(Fs[j])) if Fs[j] > F_y else (y, F_y)
@@ -232,7 +243,7 @@ class GIDRMBOTracker(_Tracker):
             if sub.name == "root" and self.h_root:  # the free correction of place and heading
                 y, F_y = self._refine(y, F_y, self.h_root, self.sigma_root)
         if self.h_bar:
-            y, F_y = self._refine(y, F_y, self.h_bar, self.sigma_fine)
+            y, F_y = self._refine(y, F_y, self.h_bar, self.sigma_fine, swap=self.swap_check)
         if self._relative:
             self._observe_step(self.y_[layout.ROOT], y[layout.ROOT])
         self.y_ = y
@@ -597,7 +608,8 @@ def make_tracker(name: str, scorer, model=None, budget: int | None = None, seed:
     if kind.cls is GIDRMBOTracker:
         if model is None:
             raise ValueError("--model: the gidrmbo tracker needs a trained GIDRM model (gidrmbo train)")
-        tk = {k: opts.pop(k) for k in ("h_bar", "sigma_fine", "h_root", "sigma_root", "anchor") if k in opts}
+        tk = {k: opts.pop(k) for k in ("h_bar", "sigma_fine", "h_root", "sigma_root", "anchor", "swap_check")
+              if k in opts}
         from estimator.activities import ActivityModel, MultiActivityTracker  # it imports this module
 
         if isinstance(model, ActivityModel):  # several activities: GIDRMBO on each manifold, switching by score

@@ -174,7 +174,8 @@ def test_gidrmbo_runs_restart_by_default_and_no_restart_is_a_separate_run(tmp_pa
     assert len(on) == len(off) > 0
     for a, b in zip(on, off):
         if a.tracker == "gidrmbo":
-            assert a.restart is True and b.restart is False
+            assert a.restart is True and b.restart is False and a.swap_check is True
             assert a.path != b.path and a.key() != b.key() and "_restart_" in Path(a.path).name
         else:
-            assert a.restart is None and a.path == b.path and a.key() == b.key() and "restart" not in a.key()
+            assert a.restart is None and a.path == b.path and a.key() == b.key()
+            assert "restart" not in a.key() and "swap_check" not in a.key()

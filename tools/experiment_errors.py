@@ -12,7 +12,7 @@ What it does, and where it keeps it (everything under ``out``; a rerun skips wha
 - ``data/{trial}_{body}_{n}f_{W}x{H}_{fps}fps/``: each trial rendered for each truth body with the
   humaneva3 rig by ``gidrmbo generate`` itself (the trials are registered scenes), frame 0 plus the
   tracked frames;
-- ``runs/{data}/{scorer}-{w}x{h}/{tracker}_b{budget}[_{params}][_restart]_s{seed}/``: one run directory per
+- ``runs/{data}/{scorer}-{w}x{h}/{tracker}_b{budget}[_{params}][_swap][_restart]_s{seed}/``: one run directory per
   (trial, truth body, scorer body, tracker, budget, seed), written by :func:`tools.experiments.write_run`
   (atomic); a run whose ``run.json`` holds the same identity (``settings.key``) is not recomputed;
 - ``results.json``, ``table.md``, ``errors_{trial}.png``, ``budget.png``, ``summary.png``,
@@ -440,6 +440,7 @@ class RunSpec:
     cv_impl: str | None = None  # -cv trackers: "make_tracker" (kept in key(): earlier runs stay valid)
     data_sha256: str | None = None  # of the dataset's poses
     restart: bool | None = None  # GIDRMBO: starts again by itself when it loses the body (None: baselines)
+    swap_check: bool | None = None  # GIDRMBO: one fine-tuning sample is the left/right swap (None: baselines)
 
     def key(self) -> dict:
         """The run's identity: a run directory whose settings.key equals this is not recomputed."""
@@ -447,14 +448,15 @@ class RunSpec:
                 "tracker": self.tracker, "seed": int(self.seed), "budget": int(self.budget),
                 "dataset": Path(self.dataset).name, "resolution": list(self.resolution), "backend": self.backend,
                 "model_sha256": self.model_sha256, "mbo": self.mbo, "fine": self.fine, "cv_impl": self.cv_impl,
-                "data_sha256": self.data_sha256, **({} if self.restart is None else {"restart": bool(self.restart)})}
+                "data_sha256": self.data_sha256, **({} if self.restart is None else {"restart": bool(self.restart)}),
+                **({} if self.swap_check is None else {"swap_check": bool(self.swap_check)})}
 
 
 def run_name(tracker: str, budget: int, seed: int, mbo: dict | None = None, fine: dict | None = None,
-             restart: bool | None = None) -> str:
+             restart: bool | None = None, swap_check: bool | None = None) -> str:
     p = "" if mbo is None else f"_ls{mbo['n_ls']}-lns{mbo['n_lns']}-r{mbo['rounds']}" + "".join(
         f"-{k.replace('_', '')}{v}" for k, v in (fine or {}).items())
-    return f"{tracker}_b{budget}{p}{'_restart' if restart else ''}_s{seed}"
+    return f"{tracker}_b{budget}{p}{'_swap' if swap_check else ''}{'_restart' if restart else ''}_s{seed}"
 
 
 def is_done(spec: RunSpec, stale_ok: bool = True) -> bool:
@@ -524,7 +526,8 @@ def make_run_tracker(spec: RunSpec, scorer, model, fps: float | None = None):
 
     if spec.tracker == "gidrmbo":
         params = MBOParams(**spec.mbo) if spec.mbo is not None else MBOParams()
-        trk = GIDRMBOTracker(model, scorer, params=params, seed=spec.seed, fps=fps, **(spec.fine or {}))
+        trk = GIDRMBOTracker(model, scorer, params=params, seed=spec.seed, fps=fps, **(spec.fine or {}),
+                             swap_check=bool(spec.swap_check))
         if trk.evaluations_per_frame != spec.budget:
             raise RuntimeError(f"gidrmbo: {trk.evaluations_per_frame} evaluations per frame, planned {spec.budget}")
         if spec.restart:
@@ -591,13 +594,14 @@ def make_spec(out, kind: str, trial: str, truth: str, scorer: str, tracker: str,
     ``restart``: GIDRMBO starts again by itself when it loses the body (ignored for the baselines)."""
     ds, dsha = dataset
     restart = bool(restart) if tracker == "gidrmbo" else None
+    swap_check = True if tracker == "gidrmbo" else None  # GIDRMBOTracker's default
     mpath, msha = models[model_kind(trial)] if tracker == "gidrmbo" else (None, None)
     res = tuple(int(v) for v in resolution)
     path = Path(out) / "runs" / Path(ds).name / f"{scorer}-{res[0]}x{res[1]}-{backend}" / run_name(
-        tracker, budget, seed, mbo, fine, restart)
+        tracker, budget, seed, mbo, fine, restart, swap_check)
     cv_impl = "make_tracker" if tracker.endswith("-cv") else None
     return RunSpec(kind, trial, truth, scorer, tracker, int(seed), int(budget), str(ds), str(path), res, backend,
-                   None if mpath is None else str(mpath), msha, mbo, fine, code, cv_impl, dsha, restart)
+                   None if mpath is None else str(mpath), msha, mbo, fine, code, cv_impl, dsha, restart, swap_check)
 
 
 def plan(s: Settings, datasets: dict, models: dict, bodies: list[str], code: str | None = None) -> list[RunSpec]:
