@@ -57,6 +57,11 @@ class ActivityModel:
             if a != b:
                 self.transitions.append((str(a), str(b)))
 
+    def make_tracker(self, scorer, seed: int = 0, fps: float | None = None, **tracker_opts) -> "MultiActivityTracker":
+        """The tracker that follows this model's activities (what :func:`estimator.trackers.make_tracker`
+        returns for an activity model)."""
+        return MultiActivityTracker(self, scorer, seed=seed, fps=fps, **tracker_opts)
+
     def index(self, name: str) -> int:
         if name not in self.names:
             raise ValueError(f"activity: unknown activity {name!r}; expected one of {', '.join(self.names)}")

@@ -610,10 +610,8 @@ def make_tracker(name: str, scorer, model=None, budget: int | None = None, seed:
             raise ValueError("--model: the gidrmbo tracker needs a trained GIDRM model (gidrmbo train)")
         tk = {k: opts.pop(k) for k in ("h_bar", "sigma_fine", "h_root", "sigma_root", "anchor", "swap_check")
               if k in opts}
-        from estimator.activities import ActivityModel, MultiActivityTracker  # it imports this module
-
-        if isinstance(model, ActivityModel):  # several activities: GIDRMBO on each manifold, switching by score
-            return MultiActivityTracker(model, scorer, seed=seed, fps=fps, params=MBOParams(**opts), **tk)
+        if hasattr(model, "make_tracker"):  # an ActivityModel: GIDRMBO on each manifold, switching by score
+            return model.make_tracker(scorer, seed=seed, fps=fps, params=MBOParams(**opts), **tk)
         return GIDRMBOTracker(model, scorer, params=MBOParams(**opts), seed=seed, fps=fps, **tk)
     if kind.cls is AnnealedParticleFilter:
         layers = int(opts.pop("layers", 5))
