@@ -201,6 +201,13 @@ def fine_defaults() -> dict:
     return {k: int(sig[k].default) for k in FINE_KEYS if k in sig}
 
 
+def _tracker_default(name: str):
+    """GIDRMBOTracker's default for the constructor option ``name``."""
+    from estimator.trackers import GIDRMBOTracker
+
+    return inspect.signature(GIDRMBOTracker.__init__).parameters[name].default
+
+
 def gidrmbo_budget(params, fine: dict) -> int:
     """Objective evaluations per frame of GIDRMBO with ``params`` and ``fine`` (fine-tuning sample
     counts, keys of :func:`fine_defaults`), as ``GIDRMBOTracker.evaluations_per_frame`` counts them."""
@@ -594,7 +601,7 @@ def make_spec(out, kind: str, trial: str, truth: str, scorer: str, tracker: str,
     ``restart``: GIDRMBO starts again by itself when it loses the body (ignored for the baselines)."""
     ds, dsha = dataset
     restart = bool(restart) if tracker == "gidrmbo" else None
-    swap_check = True if tracker == "gidrmbo" else None  # GIDRMBOTracker's default
+    swap_check = _tracker_default("swap_check") if tracker == "gidrmbo" else None
     mpath, msha = models[model_kind(trial)] if tracker == "gidrmbo" else (None, None)
     res = tuple(int(v) for v in resolution)
     path = Path(out) / "runs" / Path(ds).name / f"{scorer}-{res[0]}x{res[1]}-{backend}" / run_name(
