@@ -341,10 +341,10 @@ class SelfStartingTracker:
         if not self.restart:
             return y
         F = self.history_[-1].get("F") if self.history_ else None
-        centre = silhouette_centre(observation, self.inner.scorer.cameras)
-        offset = None if centre is None else float(np.linalg.norm(y[0:2] - centre[0:2]))
-        if self.frame_ < self.offset_muted_until_:  # the silhouettes' centre misled the last re-start
-            offset = None
+        offset = None  # off while the silhouettes' centre is muted (it misled the last re-start)
+        if self.frame_ >= self.offset_muted_until_:
+            centre = silhouette_centre(observation, self.inner.scorer.cameras)
+            offset = None if centre is None else float(np.linalg.norm(y[0:2] - centre[0:2]))
         lost = self.lost.update(F, offset)
         if (lost or gap >= self.gap_frames > 0) and self._affordable():
             # after a blackout of gap_frames or more the body has moved on unseen: search at once

@@ -198,7 +198,7 @@ def fine_defaults() -> dict:
     from estimator.trackers import GIDRMBOTracker
 
     sig = inspect.signature(GIDRMBOTracker.__init__).parameters
-    return {k: int(sig[k].default) for k in FINE_KEYS if k in sig}
+    return {k: int(_tracker_default(k)) for k in FINE_KEYS if k in sig}
 
 
 def _tracker_default(name: str):

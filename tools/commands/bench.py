@@ -6,15 +6,13 @@ def bench_scorer_cmd(args) -> int:
     import json
 
     from tools.bench import MAIN_BACKENDS, VARIANTS, bench_scorer, format_scorer
+    from tools.commands.generate import parse_resolution
 
     backends = tuple(args.backends.split(",")) if args.backends else MAIN_BACKENDS
     bad = [b for b in backends if b not in VARIANTS]
     if bad:
         raise ValueError(f"--backends: unknown backend {bad[0]!r}; expected a comma list of {','.join(VARIANTS)}")
-    try:
-        w, h = (int(x) for x in args.resolution.lower().split("x"))
-    except ValueError:
-        raise ValueError(f"--resolution: expected WIDTHxHEIGHT in px, e.g. 160x120, got {args.resolution!r}") from None
+    w, h = parse_resolution(args.resolution)
     if args.batch < 1 or args.min_time <= 0:
         raise ValueError("--batch must be >= 1 and --min-time > 0")
     res = bench_scorer(backends, subject=args.subject, coarse=not args.full_body, resolution=(w, h),
@@ -28,15 +26,13 @@ def bench_tracker_cmd(args) -> int:
     import json
 
     from tools.bench import bench_tracker, format_tracker
+    from tools.commands.generate import parse_resolution
 
     if args.frames < 2 or args.repeats < 1:
         raise ValueError("--frames must be >= 2 and --repeats >= 1")
     if args.dataset and not args.model:
         raise ValueError("--model: a dataset of your own needs its GIDRM model (gidrmbo train)")
-    try:
-        w, h = (int(x) for x in args.resolution.lower().split("x"))
-    except ValueError:
-        raise ValueError(f"--resolution: expected WIDTHxHEIGHT in px, e.g. 160x120, got {args.resolution!r}") from None
+    w, h = parse_resolution(args.resolution)
     res = bench_tracker(args.dataset, args.model, frames=args.frames, repeats=args.repeats, backend=args.backend,
                         resolution=(w, h), seed=args.seed, progress=not args.no_progress)
     print(json.dumps(res, indent=2) if args.json else format_tracker(res))
