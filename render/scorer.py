@@ -50,6 +50,21 @@ def _resample_mask(mask: np.ndarray, width: int, height: int, where: str) -> np.
     return frac >= 0.5
 
 
+def observed_masks(silhouettes, cameras, resolution) -> tuple[np.ndarray, np.ndarray]:
+    """One mask (or None) per camera, at any resolution -> masks (Nv, H, W) bool at ``resolution``
+    (width, height) and ``valid`` (Nv,): the views with a non-empty mask (see :meth:`Scorer.observe`)."""
+    sil = list(silhouettes)
+    if len(sil) != len(cameras):
+        raise ValueError(f"silhouettes: expected one mask (or None) per camera, {len(cameras)} in all, "
+                         f"got {len(sil)}")
+    w, h = resolution
+    masks = np.zeros((len(cameras), h, w), bool)
+    for k, m in enumerate(sil):
+        if m is not None:
+            masks[k] = _resample_mask(m, w, h, f"silhouettes[{k}] ({cameras[k].name})")
+    return masks, masks.reshape(len(cameras), -1).any(axis=1)
+
+
 class Scorer:
     """Score pose hypotheses against one frame's silhouettes (one mask per camera).
 
@@ -95,16 +110,7 @@ class Scorer:
         Masks at another resolution than the scorer's are area-resampled (a pixel is set when at
         least half of it is covered). A camera with no mask or an empty one is left out of F.
         """
-        sil = list(silhouettes)
-        if len(sil) != self.n_views:
-            raise ValueError(f"silhouettes: expected one mask (or None) per camera, {self.n_views} in all, "
-                             f"got {len(sil)}")
-        w, h = self.resolution
-        masks = np.zeros((self.n_views, h, w), bool)
-        for k, m in enumerate(sil):
-            if m is not None:
-                masks[k] = _resample_mask(m, w, h, f"silhouettes[{k}] ({self.cameras[k].name})")
-        self.valid = masks.reshape(self.n_views, -1).any(axis=1)
+        masks, self.valid = observed_masks(silhouettes, self.cameras, self.resolution)
         self._backend.set_observed(masks)
 
     def counts(self, Y) -> np.ndarray:

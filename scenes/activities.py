@@ -10,7 +10,8 @@ Scenes (registered in :mod:`scenes.presets`; ``seed`` varies each reproducibly):
 - ``stand``: standing still, with a slow lateral sway of the pelvis (15-25 mm, 3-5 s period),
   breathing and slightly bent relaxed arms, facing +x: two sway periods by default.
 - ``turn``: turning on the spot (80-120 deg/s, to the left, then to the right), stepping in place with
-  the walk's joint curves at a 0.3 m/s stride and 0.85 strides/s.
+  the walk's joint curves at a 0.3 m/s stride and 0.85 strides/s. ``turn-left`` and ``turn-right``:
+  the same, one way only (what to train a turn activity on: see :func:`one_way_turn`).
 - ``mixed``: walks (1.3 m/s), slows to a stop within 0.5 s (about a step), stands, turns on the spot by about half a
   turn and jogs away (3 m/s), 5.9 s in all, from the procedural gaits of :mod:`scenes.gait`.
 - ``mixed-real``: real walking (the walk-2 window of long walk 1, 1.6 s), real jogging (the jog cycle
@@ -85,6 +86,19 @@ def turn_motion(frames: int | None = None, fps: float = 60.0, subject: str = "S1
     Y[:, 1] = 0.5 * cyc.sway(phi)
     Y[:, layout.YAW] = layout.wrap_angle(Y[:, layout.YAW] + np.concatenate([[0.0], np.cumsum(rate[1:])]) / fps)
     return Motion(Y, fps, subject, "turn", {"activity": "turn", "turn_rate_deg_s": np.rad2deg(rate[[0, -1]]).tolist()})
+
+
+def one_way_turn(sign: float):
+    """Scene function: turning on the spot one way only (``sign`` +1 left, -1 right), 80-120 deg/s by the
+    seed, 3 s by default. Training scenes: every gait cycle cut from one of them turns one way, where a
+    cycle cut from ``turn`` can hold its change of direction (a model of that cycle turns one way for half
+    its phases only)."""
+    def fn(frames=None, fps=60.0, subject="S1", seed=0) -> Motion:
+        mag = float(np.random.default_rng([seed, 7]).uniform(80.0, 120.0))
+        m = turn_motion(frames, fps, subject, seed, rate_deg_s=sign * mag)
+        m.source = "turn-left" if sign > 0 else "turn-right"
+        return m
+    return fn
 
 
 def straight_motion(kind: str):
@@ -205,6 +219,8 @@ SCENES = {
     "jog-straight": (straight_motion("jog"), "jogging (~3 m/s) along a straight line (4 s by default)"),
     "stand": (stand_motion, "standing still with a slow sway (two sway periods, 6-10 s, by default)"),
     "turn": (turn_motion, "turning on the spot, stepping in place (3 s by default)"),
+    "turn-left": (one_way_turn(+1.0), "turning on the spot to the left only, 80-120 deg/s (3 s; for training)"),
+    "turn-right": (one_way_turn(-1.0), "turning on the spot to the right only, 80-120 deg/s (3 s; for training)"),
     "mixed": (mixed_motion, "walks, slows to a stop, stands, turns on the spot and jogs away (5.9 s, procedural)"),
     "mixed-real": (mixed_real_motion, "real walking, jogging, walking again cut from the development takes (3.3 s)"),
 }

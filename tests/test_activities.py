@@ -8,8 +8,8 @@ import pytest
 from tools.cli import main
 
 FPS = "15"
-ACTIVITIES = ["--activity", "walk=walk-straight", "--activity", "jog=jog-straight", "--activity", "stand=stand",
-              "--activity", "turn=turn", "--transitions", "walk:stand,stand:turn,turn:jog,jog:walk"]
+ACTIVITIES = ["--activity", "walk=walk-straight", "--activity", "jog=jog-straight", "--activity", "stand=stand@5,stand@6,stand@7",
+              "--activity", "turn=turn-left,turn-right", "--transitions", "walk:stand,stand:turn,turn:jog,jog:walk"]
 
 
 @pytest.fixture(scope="module")
@@ -84,3 +84,35 @@ def test_the_tracker_switches_within_10_frames_of_each_change(workdir):
     assert main(["report", str(out), "--out", str(report), "--overlay-frames", "2"]) == 0
     assert (report / "activities.png").stat().st_size > 1000
     assert "activity right" in (report / "report.md").read_text()
+
+
+def test_one_way_turn_scenes_give_cycles_that_turn_one_way():
+    from scenes.presets import make_scene
+    from tools.training import training_windows
+
+    for name, sign in (("turn-left", 1.0), ("turn-right", -1.0)):
+        m = make_scene(name, fps=30, seed=5)
+        rate = np.rad2deg(np.diff(np.unwrap(m.poses[:, 3]))) * 30  # deg/s
+        assert np.all(sign * rate > 70) and np.all(sign * rate < 130), (name, rate.min(), rate.max())
+        for a, b in training_windows(m):  # every training cycle turns one way
+            assert np.all(sign * rate[a:b - 1] > 0)
+    both = make_scene("turn", fps=30, seed=5)  # the two-way scene: its one cycle holds the change of direction
+    rate = np.diff(np.unwrap(both.poses[:, 3]))
+    (a, b), = training_windows(both)
+    assert rate[a:b - 1].min() < 0 < rate[a:b - 1].max()
+
+
+def test_a_scene_source_takes_its_own_seed(workdir, capsys):
+    from estimator.activities import load_model
+    from tools.commands.train import scene_and_seed
+
+    assert scene_and_seed("stand@6", 0) == ("stand", 6) and scene_and_seed("stand", 3) == ("stand", 3)
+    stand = load_model(workdir / "act.npz").models[2]
+    assert len(stand.pose_.lengths_) == 3  # stand@5, stand@6, stand@7: three takes
+    first = [np.asarray(stand.pose_.training_features_[int(sum(stand.pose_.lengths_[:k]))]) for k in range(3)]
+    assert not np.allclose(first[0], first[1]) and not np.allclose(first[1], first[2])
+    for bad in ("stand@x", "stand@-1", "@3"):
+        assert main(["train", "--scene", bad, "--out", str(workdir / "y.npz"), "--quiet"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "--scene" in err and "NAME@SEED" in err and "\n" not in err
+    assert not (workdir / "y.npz").exists()

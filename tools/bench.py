@@ -313,3 +313,81 @@ def format_tracker(res: dict) -> str:
         lines.append(f"{k:<22}{fps:>10.1f}{res['ratio_vs_gidrmbo_no_restart'][k]:>13.2f}x"
                      f"{f['evaluations_per_frame']:>13.0f}{res['hyp_per_s'][k]:>10,.0f}{f['mean_mm']:>9.1f}")
     return "\n".join(lines)
+
+
+# --- trackers side by side on one scorer (render.batching) ---------------------------------------------
+def bench_side_by_side(dataset=None, model=None, frames: int = 20, members=(4, 16), backends=("cpu", "gl"),
+                       resolution=(160, 120), progress: bool = True) -> dict:
+    """K GIDRMBO trackers (seeds 0..K-1, re-starts on) tracked one after another against the same K side by
+    side on one shared scorer (:mod:`render.batching`: one backend call per round of requests), per backend:
+    frames/s of both, their ratio, the mean hypotheses per backend call, and whether every track came out
+    the same. ``dataset``/``model`` default to the demo's."""
+    import tempfile
+
+    from tqdm.auto import tqdm
+
+    from estimator.gidrm import GIDRM
+    from estimator.initialise import SelfStartingTracker
+    from estimator.trackers import GIDRMBOTracker
+    from render.batching import run_side_by_side
+    from render.scorer import Scorer
+    from scenes.body import get_body
+    from tools.dataset import open_dataset
+    from tools.experiments import track
+
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="gidrmbo-bench-") as tmp:
+        if dataset is None:
+            dataset, built = _demo_inputs(tmp, 30.0, frames + 1, 0)
+            model = built if model is None else model
+        if model is None:
+            raise ValueError("--model: a dataset of your own needs its GIDRM model (gidrmbo train)")
+        model = GIDRM.load(model) if not isinstance(model, GIDRM) else model
+        ds = open_dataset(dataset).load()
+        stop = min(ds.n_frames, frames + 1)
+        if stop < 3:
+            raise ValueError(f"--frames: expected at least 2 tracked frames, the dataset has {ds.n_frames}")
+        body = get_body(ds.subject, coarse=True)
+
+        def job(seed):
+            return lambda sc: track(ds, SelfStartingTracker(GIDRMBOTracker(model, sc, seed=seed, fps=ds.fps),
+                                                            restart=True, seed=seed), 0, stop, body.skeleton,
+                                    progress=False)
+
+        bar = tqdm(total=len(backends) * len(members), desc="bench side-by-side", unit="case",
+                   disable=(not progress) or None)
+        for backend in backends:
+            with Scorer(body, ds.cameras, resolution=resolution, backend=backend) as scorer:
+                job(10_000)(scorer)  # warm-up (kernels, GL objects)
+                for k in members:
+                    t0 = time.perf_counter()
+                    alone = [job(s)(scorer) for s in range(k)]
+                    t_alone = time.perf_counter() - t0
+                    t0 = time.perf_counter()
+                    together, st = run_side_by_side(scorer, [job(s) for s in range(k)])
+                    t_together = time.perf_counter() - t0
+                    n = k * (stop - 1)
+                    rows.append({"backend": scorer.backend_name, "members": int(k),
+                                 "one_after_another_frames_per_s": n / t_alone,
+                                 "side_by_side_frames_per_s": n / t_together, "ratio": t_alone / t_together,
+                                 "mean_batch": st["mean_batch"], "backend_calls": st["calls"],
+                                 "identical": all(np.array_equal(a["estimates"], b["estimates"])
+                                                  for a, b in zip(alone, together))})
+                    bar.update()
+        bar.close()
+    return {"frames": int(stop - 1), "resolution": list(resolution), "cpu_count": os.cpu_count(),
+            "machine": platform.machine(), "dataset": str(dataset), "rows": rows}
+
+
+def format_side_by_side(res: dict) -> str:
+    """A plain-text table of a ``bench_side_by_side`` result."""
+    w, h = res["resolution"]
+    lines = [f"GIDRMBO trackers side by side on one scorer: {res['frames']} frames each at {w}x{h}; "
+             f"{res['cpu_count']} CPUs ({res['machine']})",
+             f"{'backend':<10}{'trackers':>9}{'alone fr/s':>12}{'together fr/s':>15}{'ratio':>8}{'hyp/call':>10}"
+             f"{'same tracks':>13}"]
+    for r in res["rows"]:
+        lines.append(f"{r['backend']:<10}{r['members']:>9}{r['one_after_another_frames_per_s']:>12.1f}"
+                     f"{r['side_by_side_frames_per_s']:>15.1f}{r['ratio']:>7.2f}x{r['mean_batch']:>10.0f}"
+                     f"{'yes' if r['identical'] else 'NO':>13}")
+    return "\n".join(lines)

@@ -34,6 +34,23 @@ class ScorerBackend(Protocol):
     def release(self) -> None:
         """Free GL objects / worker processes; idempotent."""
 
+    # optional: ``counts_grouped(Y, observations (K, Nv, H, W) bool, which (n,)) -> (n, Nv, 3)``, the
+    # hypotheses of several observation sets in one call (see :func:`counts_grouped`)
+
+
+def counts_grouped(backend, Y: np.ndarray, observations: np.ndarray, which: np.ndarray) -> np.ndarray:
+    """Counts (n, Nv, 3) of poses Y (n, 40), hypothesis i against observation set ``which[i]`` of
+    ``observations`` (K, Nv, H, W) bool: in one call where the backend has ``counts_grouped`` (cpu, gl),
+    else one ``set_observed`` + ``counts`` per set. Leaves the backend's observed masks undefined."""
+    if hasattr(backend, "counts_grouped"):
+        return backend.counts_grouped(Y, observations, which)
+    out = np.zeros((len(Y), backend.nv, 3), np.int64)
+    for k in np.unique(which):
+        sel = which == k
+        backend.set_observed(observations[k])
+        out[sel] = backend.counts(Y[sel])
+    return out
+
 
 class HostKinematics:
     """Mixin for backends that draw from host-side skinning matrices (:mod:`render.kinematics`).

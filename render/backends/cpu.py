@@ -397,8 +397,9 @@ def _render_kernel(S, rest, bidx, bw, faces, edges, P, W, Hh, near, far, out):
 
 
 @nb.njit(cache=True)
-def _count_range(start, stop, S, rest, bidx, bw, faces, edges, P, obs, obs_area, W, Hh, near, far, out):
-    """Counts for hypotheses start..stop-1 with scratch buffers of their own (one thread)."""
+def _count_range(start, stop, S, rest, bidx, bw, faces, edges, P, obs, obs_area, which, W, Hh, near, far, out):
+    """Counts for hypotheses start..stop-1 with scratch buffers of their own (one thread); hypothesis h
+    is counted against observation set ``which[h]`` (rows which[h] * Nv + view of ``obs``)."""
     V = rest.shape[0]
     verts = np.empty((V, 3))
     fx = np.empty(V, np.int64)
@@ -409,26 +410,31 @@ def _count_range(start, stop, S, rest, bidx, bw, faces, edges, P, obs, obs_area,
     cov = np.zeros(W * Hh, np.uint8)
     bb = np.empty(4, np.int64)
     acc = np.zeros(2, np.int64)
+    nv = P.shape[0]
     for h in range(start, stop):
         _skin(S[h], rest, bidx, bw, verts)
-        for k in range(P.shape[0]):
-            _view(verts, P[k], faces, edges, near, far, W, Hh, obs[k], fx, fy, hw, front, diff, cov, bb, False, acc)
-            out[h, k, 0] = obs_area[k] - acc[1]
+        o = which[h] * nv
+        for k in range(nv):
+            _view(verts, P[k], faces, edges, near, far, W, Hh, obs[o + k], fx, fy, hw, front, diff, cov, bb, False,
+                  acc)
+            out[h, k, 0] = obs_area[o + k] - acc[1]
             out[h, k, 1] = acc[0]
             out[h, k, 2] = acc[1]
 
 
 @nb.njit(parallel=True, cache=True)
-def _counts_kernel(S, rest, bidx, bw, faces, edges, P, obs, obs_area, W, Hh, near, far, out, nblocks):
+def _counts_kernel(S, rest, bidx, bw, faces, edges, P, obs, obs_area, which, W, Hh, near, far, out, nblocks):
     """S (n,J,3,4), rest (V,3), bidx (V,4), bw (V,4), faces (F,3), edges (E,4), P (Nv,3,4) = K [R|t],
-    obs (Nv, H*W) uint8, obs_area (Nv,) -> out (n, Nv, 3) R, B, H; blocks of hypotheses in parallel."""
+    obs (K*Nv, H*W) uint8, obs_area (K*Nv,), which (n,) observation set per hypothesis -> out (n, Nv, 3)
+    R, B, H; blocks of hypotheses in parallel."""
     n = S.shape[0]
     per = (n + nblocks - 1) // nblocks
     for blk in nb.prange(nblocks):
         start = blk * per
         stop = min(n, start + per)
         if start < stop:
-            _count_range(start, stop, S, rest, bidx, bw, faces, edges, P, obs, obs_area, W, Hh, near, far, out)
+            _count_range(start, stop, S, rest, bidx, bw, faces, edges, P, obs, obs_area, which, W, Hh, near, far,
+                         out)
 
 
 def closed_mesh_edges(faces: np.ndarray) -> np.ndarray:
@@ -485,14 +491,21 @@ class CpuBackend(HostKinematics):
         self.obs = m
         self.obs_area = m.sum(axis=1, dtype=np.int64)
 
-    def counts_skinned(self, S: np.ndarray) -> np.ndarray:
-        """Bone matrices (n, 17, 3, 4) -> counts (n, Nv, 3) int64 in the order R, B, H."""
+    def counts_skinned(self, S: np.ndarray, observations: np.ndarray | None = None,
+                       which: np.ndarray | None = None) -> np.ndarray:
+        """Bone matrices (n, 17, 3, 4) -> counts (n, Nv, 3) int64 in the order R, B, H; against the
+        observed masks, or with ``observations`` (K, Nv, H, W) bool, hypothesis i against set ``which[i]``."""
         S = np.ascontiguousarray(S, np.float64)
         n = S.shape[0]
         out = np.zeros((n, self.nv, 3), np.int64)
         if n == 0:
             return out
-        args = (S, self.rest, self.bidx, self.bw, self.faces, self.edges, self.P, self.obs, self.obs_area,
+        if observations is None:
+            obs, area, which = self.obs, self.obs_area, np.zeros(n, np.int64)
+        else:
+            obs = np.ascontiguousarray(observations, np.uint8).reshape(-1, self.width * self.height)
+            area, which = obs.sum(axis=1, dtype=np.int64), np.ascontiguousarray(which, np.int64)
+        args = (S, self.rest, self.bidx, self.bw, self.faces, self.edges, self.P, obs, area, which,
                 self.width, self.height, self.near, self.far, out)
         threads = self.threads or nb.get_num_threads()
         if threads == 1 or n < self.parallel_from:
@@ -500,6 +513,11 @@ class CpuBackend(HostKinematics):
         else:
             _counts_kernel(*args, max(1, min(n, 4 * threads)))
         return out
+
+    def counts_grouped(self, Y: np.ndarray, observations: np.ndarray, which: np.ndarray) -> np.ndarray:
+        """Poses (n, 40), observation sets (K, Nv, H, W) bool, ``which`` (n,) in [0, K) -> counts (n, Nv, 3):
+        the hypotheses of several frames (or trackers) in one parallel call."""
+        return self.counts_skinned(self._skin(Y), observations, which)
 
     def render(self, S: np.ndarray) -> np.ndarray:
         """Model silhouettes (n, Nv, H, W) bool drawn by the counting rasteriser (diagnostics, tests)."""

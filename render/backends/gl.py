@@ -79,12 +79,14 @@ class _Slot:
         import moderngl
 
         self.poses = ctx.buffer(reserve=chunk * dim * 4)
+        self.which = ctx.buffer(bytes(chunk * 4))  # observation set per hypothesis (int32), zeros
+        self.which_sets = None  # what `which` holds now (None: all zeros not yet written)
         self.bones = ctx.texture((3 * n_joints, chunk), 4, dtype="f4")
         self.bones.filter = (moderngl.NEAREST, moderngl.NEAREST)
         self.counts = ctx.buffer(reserve=layers * 8)
 
     def release(self):
-        for obj in (self.poses, self.bones, self.counts):
+        for obj in (self.poses, self.which, self.bones, self.counts):
             obj.release()
 
 
@@ -178,17 +180,26 @@ class GlBackend(HostKinematics):
                                          bytes(self.words * self.height * cap * 4), dtype="u4")
         self.visited_fbo = ctx.empty_framebuffer((self.width, self.height), layers=cap)
         self._slots = [_Slot(ctx, self.n_joints, self.max_chunk, cap, self.state_dim) for _ in range(2)]
+        self.max_sets = max(1, max_layers // self.nv)  # observation sets one call can hold
         self.obs_bits = ctx.texture_array((self.words, self.height, self.nv), 1, dtype="u4")
         self._targets: dict[int, tuple] = {}  # layer capacity -> (texture array, framebuffer)
         self.set_observed(np.zeros((self.nv, self.height, self.width), bool))
 
     def _set_observed(self, masks: np.ndarray) -> None:
-        """masks (Nv, H, W) bool at the scoring resolution (row v = image row v)."""
-        m = np.zeros((self.nv, self.height, 32 * self.words), bool)
-        m[..., :self.width] = np.asarray(masks, bool)
+        """masks (Nv, H, W) bool at the scoring resolution (row v = image row v); or (K, Nv, H, W):
+        K observation sets (:meth:`counts_grouped`)."""
+        masks = np.asarray(masks, bool)
+        sets = 1 if masks.ndim == 3 else masks.shape[0]
+        m = np.zeros((sets * self.nv, self.height, 32 * self.words), bool)
+        m[..., :self.width] = masks.reshape(sets * self.nv, self.height, self.width)
         bits = np.packbits(m, axis=-1, bitorder="little")  # bit x & 31 of word x >> 5 = pixel x
-        self.obs_bits.write(np.ascontiguousarray(bits).tobytes())
-        self.obs_area = m.reshape(self.nv, -1).sum(axis=1).astype(np.int64)
+        if self.obs_bits.layers < sets * self.nv:  # grow (powers of two) to hold every set
+            layers = min(self.max_sets, 1 << int(sets - 1).bit_length()) * self.nv
+            self.obs_bits.release()
+            self.obs_bits = self.ctx.texture_array((self.words, self.height, layers), 1, dtype="u4")
+        self.obs_bits.write(np.ascontiguousarray(bits).tobytes(), viewport=(0, 0, 0, self.words, self.height,
+                                                                             sets * self.nv))
+        self.obs_area = m.reshape(sets, self.nv, -1).sum(axis=2).astype(np.int64)  # (K, Nv)
 
     def _capacity(self, layers: int) -> int:
         cap = 1 << max(0, int(layers - 1).bit_length())  # next power of two, so clears stay small
@@ -246,6 +257,7 @@ class GlBackend(HostKinematics):
     def _reduce(self, slot: _Slot, m: int) -> None:
         """Popcount the bitmask against the observation into the slot's counts (and clear it)."""
         layers = m * self.nv
+        slot.which.bind_to_storage_buffer(4)
         self.obs_bits.bind_to_image(1, read=True, write=False)
         self.visited.bind_to_image(0, read=True, write=True)
         slot.counts.clear(size=layers * 8)
@@ -254,12 +266,22 @@ class GlBackend(HostKinematics):
         self.reduce.run(group_x=(layers * self.height + 63) // 64)
         self.ctx.memory_barrier()
 
-    def _readback(self, slot: _Slot, m: int, out: np.ndarray) -> None:
-        """The slot's counts (m, Nv) -> out (m, Nv, 3) R, B, H."""
+    def _readback(self, slot: _Slot, m: int, out: np.ndarray, which: np.ndarray | None = None) -> None:
+        """The slot's counts (m, Nv) -> out (m, Nv, 3) R, B, H (``which``: the chunk's observation sets)."""
         bh = np.frombuffer(slot.counts.read(size=m * self.nv * 8), np.uint32).reshape(m, self.nv, 2)
         out[:, :, 1] = bh[..., 0]
         out[:, :, 2] = bh[..., 1]
-        out[:, :, 0] = self.obs_area[None, :] - bh[..., 1]
+        out[:, :, 0] = (self.obs_area[0][None, :] if which is None else self.obs_area[which]) - bh[..., 1]
+
+    def _set_which(self, slot: _Slot, which: np.ndarray | None, m: int) -> None:
+        """The chunk's observation set per hypothesis into the slot (zeros: the one observation)."""
+        if which is None:
+            if slot.which_sets is not None:
+                slot.which.write(bytes(slot.which.size))
+                slot.which_sets = None
+            return
+        slot.which.write(np.ascontiguousarray(which, np.int32).tobytes())
+        slot.which_sets = True
 
     def _prepare(self, Y: np.ndarray) -> np.ndarray:
         """What goes up for a chunk: the poses themselves (device FK) or their bone matrices (host)."""
@@ -270,22 +292,28 @@ class GlBackend(HostKinematics):
         if self.device_fk:
             self._fk(slot, len(Y))
 
-    def _counts(self, Y: np.ndarray) -> np.ndarray:
+    def _counts(self, Y: np.ndarray, which: np.ndarray | None = None) -> np.ndarray:
         n = len(Y)
         out = np.zeros((n, self.nv, 3), np.int64)
         pending = None
+
+        def read(p):
+            slot, a, b = p
+            self._readback(slot, b - a, out[a:b], None if which is None else which[a:b])
+
         try:
             for k, s0 in enumerate(range(0, n, self.max_chunk)):
                 s1 = min(n, s0 + self.max_chunk)
                 slot = self._slots[k % 2]
                 self._load(slot, Y[s0:s1])
+                self._set_which(slot, None if which is None else which[s0:s1], s1 - s0)
                 self._draw(slot, s1 - s0)
                 self._reduce(slot, s1 - s0)
                 if pending is not None:  # chunk k is queued: now wait for chunk k-1's counts
-                    self._readback(pending[0], pending[2] - pending[1], out[pending[1]:pending[2]])
+                    read(pending)
                 pending = (slot, s0, s1)
             if pending is not None:
-                self._readback(pending[0], pending[2] - pending[1], out[pending[1]:pending[2]])
+                read(pending)
         except BaseException:  # (e.g. KeyboardInterrupt) the bits may be left set: clear them all
             self.visited.write(bytes(self.words * self.height * self.visited.layers * 4))
             raise
@@ -351,7 +379,27 @@ class GlBackend(HostKinematics):
     def counts(self, Y: np.ndarray) -> np.ndarray:
         """Poses (n, 40) -> counts (n, Nv, 3) int64 in the order R, B, H."""
         with self.ctx:
+            if self.obs_area.shape[0] != 1:
+                raise RuntimeError("gl: counts() after counts_grouped(); call set_observed() first")
             return self._counts(np.asarray(Y))
+
+    def counts_grouped(self, Y: np.ndarray, observations: np.ndarray, which: np.ndarray) -> np.ndarray:
+        """Poses (n, 40), observation sets (K, Nv, H, W) bool, ``which`` (n,) in [0, K) -> counts (n, Nv, 3):
+        the hypotheses of several frames (or trackers) in one draw. Replaces the observed masks (call
+        :meth:`set_observed` before the next :meth:`counts`)."""
+        observations = np.asarray(observations, bool)
+        which = np.asarray(which, np.int64)
+        if observations.shape[0] > self.max_sets:  # more sets than layers: in groups of max_sets
+            out = np.zeros((len(Y), self.nv, 3), np.int64)
+            for g0 in range(0, observations.shape[0], self.max_sets):
+                sel = (which >= g0) & (which < g0 + self.max_sets)
+                if sel.any():
+                    out[sel] = self.counts_grouped(np.asarray(Y)[sel], observations[g0:g0 + self.max_sets],
+                                                   which[sel] - g0)
+            return out
+        with self.ctx:
+            self._set_observed(observations)
+            return self._counts(np.asarray(Y), which)
 
     def silhouettes(self, Y: np.ndarray) -> np.ndarray:
         """Poses (n, 40) -> model silhouettes (n, Nv, H, W) bool (FK where ``device_fk`` says)."""

@@ -1,4 +1,5 @@
-"""`gidrmbo bench scorer|tracker [--json]`: side-by-side speed of the scorer backends, and of the trackers."""
+"""`gidrmbo bench scorer|tracker|side-by-side [--json]`: side-by-side speed of the scorer backends, of the
+trackers, and of trackers sharing one scorer."""
 from __future__ import annotations
 
 
@@ -39,6 +40,34 @@ def bench_tracker_cmd(args) -> int:
     return 0
 
 
+def bench_side_by_side_cmd(args) -> int:
+    import json
+
+    from render.backends import NAMES
+    from tools.bench import bench_side_by_side, format_side_by_side
+    from tools.commands.generate import parse_resolution
+
+    if args.frames < 2:
+        raise ValueError("--frames must be >= 2")
+    if args.dataset and not args.model:
+        raise ValueError("--model: a dataset of your own needs its GIDRM model (gidrmbo train)")
+    try:
+        members = tuple(int(x) for x in args.members.split(","))
+    except ValueError:
+        members = ()
+    if not members or min(members) < 1:
+        raise ValueError(f"--members: expected a comma list of positive tracker counts, got {args.members!r}")
+    backends = tuple(args.backends.split(","))
+    bad = [b for b in backends if b not in NAMES]
+    if bad:
+        raise ValueError(f"--backends: unknown backend {bad[0]!r}; expected a comma list of {','.join(NAMES)}")
+    w, h = parse_resolution(args.resolution)
+    res = bench_side_by_side(args.dataset, args.model, frames=args.frames, members=members, backends=backends,
+                             resolution=(w, h), progress=not args.no_progress)
+    print(json.dumps(res, indent=2) if args.json else format_side_by_side(res))
+    return 0
+
+
 def register(sub) -> None:
     p = sub.add_parser("bench", help="benchmarks (hypotheses per second of the scorer backends, frames "
                                            "per second of the trackers)")
@@ -74,3 +103,14 @@ def register(sub) -> None:
                                                       "ratio_vs_gidrmbo_no_restart)")
     t.add_argument("--no-progress", action="store_true", help="no progress bar")
     t.set_defaults(func=bench_tracker_cmd)
+    b = bsub.add_parser("side-by-side", help="K GIDRMBO trackers one after another against the same K side by "
+                                             "side on one scorer (their hypotheses counted in one call)")
+    b.add_argument("--dataset", help="dataset to track (default: the demo's walk-loop, rendered in a temporary folder)")
+    b.add_argument("--model", help="GIDRM model of --dataset (default: trained on another lap of walk-loop)")
+    b.add_argument("--frames", type=int, default=20, help="tracked frames per tracker (default 20)")
+    b.add_argument("--members", default="4,16", help="comma list of tracker counts K (default 4,16)")
+    b.add_argument("--backends", default="cpu,gl", help="comma list of backends (default cpu,gl)")
+    b.add_argument("--resolution", default="160x120", help="scoring resolution WIDTHxHEIGHT px (default 160x120)")
+    b.add_argument("--json", action="store_true", help="print the result as JSON (key rows)")
+    b.add_argument("--no-progress", action="store_true", help="no progress bar")
+    b.set_defaults(func=bench_side_by_side_cmd)

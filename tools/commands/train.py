@@ -6,10 +6,26 @@ import time
 from tools.sources import load_motion_file, parse_window
 
 
+def scene_and_seed(text: str, seed: int = 0) -> tuple[str, int]:
+    """'stand@6' -> ('stand', 6): a scene source with its own seed; 'stand' -> ('stand', seed)."""
+    name, sep, tail = str(text).partition("@")
+    if not sep:
+        return name, int(seed)
+    try:
+        value = int(tail)
+    except ValueError:
+        value = None
+    if not name or value is None or value < 0:
+        raise ValueError(f"--scene: expected NAME or NAME@SEED (a non-negative integer seed), got {text!r}")
+    return name, value
+
+
 def make_scene_motion(name: str, frames: int | None = None, fps: float | None = None, subject: str = "S1",
                       seed: int = 0):
+    """A built-in scene or trial as a Motion; ``name`` may carry its own seed (``stand@6``)."""
     from scenes.presets import make_scene
 
+    name, seed = scene_and_seed(name, seed)
     return make_scene(name, frames=frames, subject=subject, seed=seed, **({"fps": fps} if fps else {}))
 
 
@@ -114,12 +130,14 @@ def register(sub) -> None:
                                    "save the model as one .npz. Sources may be repeated and mixed.")
     p.add_argument("--motion", metavar="FILE", action="append",
                    help="motion file: gidrmbo .npz, DeepMimic .txt/.json or BVH (repeat for several takes)")
-    p.add_argument("--scene", metavar="NAME", action="append",
-                   help="built-in scene or trial (e.g. walk-loop, walk-train, jog-train; repeatable)")
+    p.add_argument("--scene", metavar="NAME[@SEED]", action="append",
+                   help="built-in scene or trial (e.g. walk-loop, walk-train, jog-train; repeatable); NAME@SEED "
+                        "draws that scene with its own seed (e.g. stand@5 --scene stand@6: two takes)")
     p.add_argument("--activity", metavar="NAME=SRC[,SRC...]", action="append",
                    help="several activities in one model file, one GIDRM each (repeat: --activity walk=walk-train,"
-                        "walk-train-2 --activity jog=jog-train --activity stand=stand --activity turn=turn); each "
-                        "SRC a motion file or a built-in scene or trial")
+                        "walk-train-2 --activity jog=jog-train --activity stand=stand@5,stand@6,stand@7 --activity "
+                        "turn=turn-left,turn-right); each SRC a motion file or a built-in scene or trial, a scene "
+                        "optionally with its own seed (NAME@SEED)")
     p.add_argument("--transitions", metavar="A:B[,C:D...]",
                    help="with --activity: the changes of activity the tracker looks for, both ways (default: every pair)")
     p.add_argument("--window", metavar="START:STOP", help="frames [START, STOP) of every source, after resampling")
