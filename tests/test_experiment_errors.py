@@ -179,3 +179,19 @@ def test_gidrmbo_runs_restart_by_default_and_no_restart_is_a_separate_run(tmp_pa
         else:
             assert a.restart is None and a.path == b.path and a.key() == b.key()
             assert "restart" not in a.key() and "swap_check" not in a.key()
+
+
+@needs_dm
+def test_runs_side_by_side_give_the_same_numbers_as_one_after_another(tmp_path):
+    """--side-by-side N tracks the runs of a dataset together on one scorer (their hypotheses counted in one
+    call): every run's errors come out exactly as when they run one after another."""
+    argv = ["experiment", "errors", "--quick", "--quiet", "--trials", "walk-1", "--trackers", "gidrmbo,pf,gpf",
+            "--budgets", "none", "--frames", "4", "--backend", "cpu"]
+    assert main(argv + ["--out", str(tmp_path / "one"), "--side-by-side", "1"]) == 0
+    assert main(argv + ["--out", str(tmp_path / "three"), "--side-by-side", "3"]) == 0
+    one, three = (json.loads((tmp_path / d / "results.json").read_text()) for d in ("one", "three"))
+    assert three["timing_s"]["runs_computed"] == len(one["rows"]) == 3
+    assert xe.table_json(one) == [{**r, "seconds_per_frame": a["seconds_per_frame"]}
+                                  for r, a in zip(xe.table_json(three), xe.table_json(one))]
+    runs = sorted((tmp_path / "three" / "runs").rglob("run.json"))
+    assert len(runs) == 3 and all(json.loads(p.read_text())["settings"]["side_by_side"] == 3 for p in runs)

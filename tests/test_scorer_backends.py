@@ -166,3 +166,68 @@ def test_warmup_compiles_every_kernel_signature_the_scorer_then_uses():
     for entry in ("_skin_serial", "_skin_parallel", "_count_range", "_counts_kernel", "_render_kernel"):
         assert before[entry], entry  # the hot path's entry points are compiled by the warm-up
     assert after == before
+
+
+def _observation_sets(body, cams, k: int, seed: int = 3):
+    """k observation sets (k, Nv, H, W): the silhouettes of k random poses, drawn by the cpu backend."""
+    from render.backends.cpu import CpuBackend
+
+    be = CpuBackend(body, cams)
+    Y = random_poses(k, seed=seed)
+    Y[:, 0:2] = 0.0
+    return be.render(skinning_matrices(Y, body.skeleton)), Y
+
+
+@pytest.mark.parametrize("name", ["cpu", "gl"])
+def test_counts_grouped_equal_one_observation_at_a_time(body, name):
+    """The hypotheses of several observation sets (frames or trackers) in one call give the counts each
+    gets against its own set alone; gl also with more sets than its first observation texture holds."""
+    cams = humaneva3(*RES)
+    obs, Y0 = _observation_sets(body, cams, 9)
+    rng = np.random.default_rng(4)
+    which = rng.integers(0, 9, 70)
+    H = Y0[which] + rng.normal(size=(70, 40)) * 0.05
+    be = backends.backend_class(name)(body, cams)
+    try:
+        got = backends.counts_grouped(be, H, obs, which)
+        want = np.zeros_like(got)
+        for k in range(9):
+            be.set_observed(obs[k])
+            want[which == k] = be.counts(H[which == k])
+        np.testing.assert_array_equal(got, want)
+        assert (want[..., 2] > 0).any() and (want[..., 0] > 0).any()  # hits and misses both counted
+    finally:
+        be.release()
+
+
+def test_trackers_side_by_side_on_one_scorer_track_as_they_do_alone(body):
+    """render.batching: three trackers on their own frames share one scorer and one backend call per round,
+    and every track is the same bit for bit as alone; a tracker that raises stops only itself."""
+    from estimator.trackers import ParticleFilter
+    from render.batching import SharedScorer, run_side_by_side
+    from render.scorer import Scorer
+
+    cams = humaneva3(*RES)
+    obs, Y0 = _observation_sets(body, cams, 6, seed=8)
+
+    def job(seed, frames):
+        def run(scorer):
+            trk = ParticleFilter(scorer, n_particles=30, seed=seed)
+            trk.init(Y0[frames[0]])
+            return np.array([trk.step(list(obs[f])) for f in frames[1:]])
+        return run
+
+    plans = [(0, [0, 1, 2, 3]), (1, [2, 3, 4, 5, 1]), (2, [5, 4])]
+    with Scorer(body, cams, resolution=RES, backend="cpu") as sc:
+        alone = [job(s, f)(sc) for s, f in plans]
+        together, stats = run_side_by_side(sc, [job(s, f) for s, f in plans])
+        for a, b in zip(alone, together):
+            np.testing.assert_array_equal(a, b)
+        assert stats["calls"] == 4 and stats["hypotheses"] == 30 * (3 + 4 + 1)  # rounds: the longest track
+
+        def broken(scorer):
+            scorer.observe(list(obs[0]))
+            scorer.score(np.zeros((2, 39)))  # wrong shape: a ValueError in this member only
+
+        with pytest.raises(ValueError, match="hypotheses"):
+            SharedScorer(sc).run([job(0, [0, 1, 2]), broken])

@@ -79,6 +79,7 @@ class Settings:
     model_opts: dict = field(default_factory=dict)  # extra train_model arguments (e.g. max_frames, max_iter)
     rerun_stale: bool = False  # recompute runs and models that other code made (see code_fingerprint)
     restart: bool = True  # GIDRMBO starts again by itself when it loses the body (False: the paper's algorithm)
+    side_by_side: int | None = None  # runs tracked together on one scorer (None: side_by_side_default)
 
     @classmethod
     def quick_settings(cls, out, **kw) -> "Settings":
@@ -555,6 +556,38 @@ def run_one(spec: RunSpec, stale_ok: bool = True) -> str:
         return spec.path
     ds = _dataset(spec.dataset)
     scorer = _scorer(spec.scorer, ds.cameras, spec.resolution, spec.backend)
+    write_run(spec.path, *_track_spec(spec, scorer, ds))
+    return spec.path
+
+
+def run_side_by_side(specs: list[RunSpec], stale_ok: bool = True) -> list[str]:
+    """Track runs of one dataset and scorer side by side (:mod:`render.batching`: their hypotheses counted
+    together, one backend call per round), each written as :func:`run_one` writes it, with the same numbers."""
+    from render.batching import SharedScorer
+    from tools.experiments import write_run
+
+    todo = [sp for sp in specs if not is_done(sp, stale_ok)]
+    if not todo:
+        return [sp.path for sp in specs]
+    keys = {(sp.dataset, sp.scorer, tuple(sp.resolution), sp.backend) for sp in todo}
+    if len(keys) != 1:
+        raise ValueError("run_side_by_side: the runs must share their dataset, scorer body, resolution and backend")
+    ds = _dataset(todo[0].dataset)
+    scorer = _scorer(todo[0].scorer, ds.cameras, todo[0].resolution, todo[0].backend)
+    for spec in todo:  # the models are loaded here, not in the member threads
+        if spec.tracker == "gidrmbo":
+            _model(spec.model, spec.model_sha256)
+    results = SharedScorer(scorer).run([lambda view, sp=sp: _track_spec(sp, view, ds) for sp in todo])
+    for spec, (result, settings) in zip(todo, results):
+        write_run(spec.path, result, {**settings, "side_by_side": len(todo)})
+    return [sp.path for sp in specs]
+
+
+def _track_spec(spec: RunSpec, scorer, ds) -> tuple[dict, dict]:
+    """Track one run on ``scorer`` (a Scorer or a side-by-side view): (result, settings) for write_run."""
+    from scenes.body import get_body
+    from tools.experiments import track
+
     model = _model(spec.model, spec.model_sha256) if spec.tracker == "gidrmbo" else None
     trk = make_run_tracker(spec, scorer, model, ds.fps)
     body = get_body(spec.scorer, coarse=True)
@@ -565,8 +598,7 @@ def run_one(spec: RunSpec, stale_ok: bool = True) -> str:
                 "trial": spec.trial, "seed": int(spec.seed), "budget": int(spec.budget), "kind": spec.kind,
                 "mbo": spec.mbo, "fine": spec.fine, "restart": spec.restart, "code": spec.code,
                 "key": _jsonable(spec.key())}
-    write_run(spec.path, result, settings)
-    return spec.path
+    return result, settings
 
 
 def _run_task(spec: RunSpec, stale_ok: bool = True) -> str:  # Dask task
@@ -644,10 +676,21 @@ def plan(s: Settings, datasets: dict, models: dict, bodies: list[str], code: str
     return list(specs.values())
 
 
+def side_by_side_default(backend: str) -> int:
+    """How many runs share one scorer by default (:func:`run_side_by_side`): 16 where the scorer is ``gl``
+    (a GPU wants large batches), 1 on ``cpu``, where sharing gains nothing (measured with `gidrmbo bench
+    side-by-side`: 0.9x on 2 cores)."""
+    from render.scorer import resolve_backend
+
+    return 16 if resolve_backend(backend) == "gl" else 1
+
+
 def execute(specs: list[RunSpec], workers: int = 1, progress: bool = True, stale_ok: bool = True,
-            desc: str = "experiment errors") -> dict:
+            desc: str = "experiment errors", side_by_side: int | None = None) -> dict:
     """Run every spec that is not done yet (``stale_ok`` False: also those other code made); returns
-    {"computed": n, "skipped": n, "seconds": s}. ``desc`` labels the progress bar."""
+    {"computed": n, "skipped": n, "seconds": s}. ``desc`` labels the progress bar. ``side_by_side`` > 1 (with
+    one worker): up to that many runs of one dataset and scorer tracked together on one scorer (None: by
+    :func:`side_by_side_default` of the first run's backend)."""
     from tqdm.auto import tqdm
 
     todo = [sp for sp in specs if not is_done(sp, stale_ok)]
@@ -656,8 +699,21 @@ def execute(specs: list[RunSpec], workers: int = 1, progress: bool = True, stale
     t0 = time.perf_counter()
     bar = tqdm(total=len(specs), initial=len(specs) - len(todo), unit="run", desc=desc,
                disable=(not progress) or None, file=sys.stderr)
+    if side_by_side is None:
+        side_by_side = side_by_side_default(todo[0].backend) if todo else 1
     try:
-        if workers <= 1 or len(todo) <= 1:
+        if workers <= 1 and side_by_side > 1 and len(todo) > 1:
+            groups: dict = {}
+            for sp in todo:
+                groups.setdefault((sp.dataset, sp.scorer, tuple(sp.resolution), sp.backend), []).append(sp)
+            for runs in groups.values():
+                for g0 in range(0, len(runs), side_by_side):
+                    part = runs[g0:g0 + side_by_side]
+                    bar.set_postfix_str(f"{part[0].trial} {part[0].truth}/{part[0].scorer}: {len(part)} runs side by "
+                                        f"side", refresh=False)
+                    run_side_by_side(part, stale_ok)
+                    bar.update(len(part))
+        elif workers <= 1 or len(todo) <= 1:
             for sp in todo:
                 bar.set_postfix_str(f"{sp.trial} {sp.truth}/{sp.scorer} {sp.tracker} b{sp.budget} s{sp.seed}",
                                     refresh=False)
@@ -1032,7 +1088,7 @@ def run_experiment(s: Settings, log=None) -> dict:
         datasets[(trial, body)] = ensure_dataset(out, trial, body, n, s.data_resolution, s.fps, s.workers, log)
     t_data = time.perf_counter() - t0
     specs = plan(s, datasets, models, bodies, code)
-    stats = execute(specs, s.workers, s.progress, stale_ok=not s.rerun_stale)
+    stats = execute(specs, s.workers, s.progress, stale_ok=not s.rerun_stale, side_by_side=s.side_by_side)
     log(f"runs: {stats['computed']} computed, {stats['skipped']} already there ({stats['seconds']:.1f} s)")
     t0 = time.perf_counter()
     agg = aggregate(s, specs)

@@ -261,7 +261,7 @@ def run_stress(s: StressSettings, log=None) -> dict:
                                       restart=s.restart, **xe.equal_budget(tracker))
                     specs[(trial, cond.name, tracker, seed)] = sp
     stats = xe.execute(list(specs.values()), s.workers, s.progress, stale_ok=not s.rerun_stale,
-                       desc=f"experiment {s.experiment}")
+                       desc=f"experiment {s.experiment}", side_by_side=s.side_by_side)
     log(f"runs: {stats['computed']} computed, {stats['skipped']} already there ({stats['seconds']:.1f} s)")
     mets = {k: xe.run_metrics(sp) for k, sp in specs.items()}
     stale = sum(1 for k, sp in specs.items() if mets[k]["code"] != sp.code)

@@ -42,8 +42,10 @@ def _common(args, trackers) -> dict:
             kw["data_resolution"] = parse_resolution(args.data_resolution)
         except ValueError as exc:
             raise ValueError(str(exc).replace("--resolution", "--data-resolution")) from None
+    if args.side_by_side is not None and args.side_by_side < 1:
+        raise ValueError(f"--side-by-side: expected a positive number of runs, got {args.side_by_side}")
     kw.update(backend=args.backend, workers=args.workers, progress=not args.quiet, rerun_stale=args.rerun_stale,
-              restart=args.restart)
+              restart=args.restart, side_by_side=args.side_by_side)
     return kw
 
 
@@ -211,6 +213,10 @@ def _common_options(e, quick: str, trackers: str, trials: str, frames: str, data
                    help="scorer backend (auto: the fastest measured on this machine, cached)")
     e.add_argument("--workers", type=int, default=1,
                    help="run the independent runs on N local Dask worker processes (default 1: in this process)")
+    e.add_argument("--side-by-side", type=int, metavar="N",
+                   help="with one worker, track up to N runs of a dataset together on one scorer, their hypotheses "
+                        "counted in one call (same numbers; default 16 with the gl backend, where a GPU wants large "
+                        "batches, else 1)")
     e.add_argument("--rerun-stale", action="store_true",
                    help="recompute the runs (and retrain the models) that other code made: each records a "
                         "fingerprint of estimator/, render/, scenes/ and the tools that decide its numbers "
