@@ -45,7 +45,7 @@ BODIES = ("S1", "S2", "S3", "MH")
 BASE_TRACKERS = tuple(n for n, k in TRACKERS.items() if not k.options)  # gidrmbo and the random-walk baselines
 CV_TRACKERS = tuple(n for n, k in TRACKERS.items() if k.options.get("motion") == "cv")  # pf-cv, apf-cv, gpf-cv
 BUDGETS = (50, 100, 200, 500, 1000, 2000)
-SCORER_CHOICES = ("s1", "matching", "both")
+SCORER_CHOICES = ("s1", "matching", "both", "fitted", "all")
 BAD_MM = 150.0  # a frame above this error counts as lost
 MIN_GIDRMBO_BUDGET = 15  # n_ls 0, one round of one sample, no fine-tuning
 COLOURS = {"gidrmbo": "#d62728", "pf": "#1f77b4", "apf": "#2ca02c", "gpf": "#9467bd",
@@ -491,17 +491,35 @@ def _release_scorer() -> None:
         old[1].release()
 
 
-def _scorer(name: str, cameras, resolution, backend: str):
-    from render.scorer import Scorer
+def scoring_body(name: str, dataset_path: str | None = None, ds=None):
+    """(coarse body, shape-fit record or None) of scorer body ``name``: a subject's own, or for "S1-fitted"
+    S1 fitted to the dataset's first frame (:func:`estimator.shape.fit_to_dataset`; once per process and
+    dataset; deterministic)."""
+    from estimator import shape
     from scenes.body import get_body
+
+    base = shape.fitted_base(name)
+    if base is None:
+        return get_body(name, coarse=True), None
+    fits = _PROC.setdefault("fits", {})
+    key = (str(dataset_path), name)
+    if key not in fits:
+        subject, info = shape.fit_to_dataset(base, ds if ds is not None else _dataset(dataset_path))
+        fits[key] = (shape.shaped_body(subject), {"base": base, **info})
+    return fits[key]
+
+
+def _scorer(name: str, cameras, resolution, backend: str, dataset_path: str | None = None, ds=None):
+    from render.scorer import Scorer
     from scenes.cameras import cameras_to_json
 
-    key = (name, cameras_to_json(list(cameras)), tuple(resolution), backend)
+    body, fit = scoring_body(name, dataset_path, ds)
+    key = (name, cameras_to_json(list(cameras)), tuple(resolution), backend, str(dataset_path) if fit else None)
     hit = _PROC.get("scorer")
     if hit is not None and hit[0] == key:
         return hit[1]
     _release_scorer()
-    scorer = Scorer(get_body(name, coarse=True), cameras, resolution=tuple(resolution), backend=backend)
+    scorer = Scorer(body, cameras, resolution=tuple(resolution), backend=backend)
     _PROC["scorer"] = (key, scorer)
     return scorer
 
@@ -549,13 +567,12 @@ def make_run_tracker(spec: RunSpec, scorer, model, fps: float | None = None):
 def run_one(spec: RunSpec, stale_ok: bool = True) -> str:
     """Track one run and write its directory (atomic); returns its path. Safe to call in a worker
     process: the scorer (and any GL context) is created in the calling process."""
-    from scenes.body import get_body
-    from tools.experiments import track, write_run
+    from tools.experiments import write_run
 
     if is_done(spec, stale_ok):
         return spec.path
     ds = _dataset(spec.dataset)
-    scorer = _scorer(spec.scorer, ds.cameras, spec.resolution, spec.backend)
+    scorer = _scorer(spec.scorer, ds.cameras, spec.resolution, spec.backend, spec.dataset, ds)
     write_run(spec.path, *_track_spec(spec, scorer, ds))
     return spec.path
 
@@ -573,7 +590,7 @@ def run_side_by_side(specs: list[RunSpec], stale_ok: bool = True) -> list[str]:
     if len(keys) != 1:
         raise ValueError("run_side_by_side: the runs must share their dataset, scorer body, resolution and backend")
     ds = _dataset(todo[0].dataset)
-    scorer = _scorer(todo[0].scorer, ds.cameras, todo[0].resolution, todo[0].backend)
+    scorer = _scorer(todo[0].scorer, ds.cameras, todo[0].resolution, todo[0].backend, todo[0].dataset, ds)
     for spec in todo:  # the models are loaded here, not in the member threads
         if spec.tracker == "gidrmbo":
             _model(spec.model, spec.model_sha256)
@@ -585,12 +602,11 @@ def run_side_by_side(specs: list[RunSpec], stale_ok: bool = True) -> list[str]:
 
 def _track_spec(spec: RunSpec, scorer, ds) -> tuple[dict, dict]:
     """Track one run on ``scorer`` (a Scorer or a side-by-side view): (result, settings) for write_run."""
-    from scenes.body import get_body
     from tools.experiments import track
 
     model = _model(spec.model, spec.model_sha256) if spec.tracker == "gidrmbo" else None
     trk = make_run_tracker(spec, scorer, model, ds.fps)
-    body = get_body(spec.scorer, coarse=True)
+    body, fit = scoring_body(spec.scorer, spec.dataset, ds)
     result = track(ds, trk, 0, ds.n_frames, body.skeleton, progress=False)
     settings = {"dataset": str(Path(spec.dataset).resolve()), "tracker": spec.tracker, "model": spec.model,
                 "frames": [0, int(ds.n_frames)], "resolution": list(spec.resolution),
@@ -598,6 +614,8 @@ def _track_spec(spec: RunSpec, scorer, ds) -> tuple[dict, dict]:
                 "trial": spec.trial, "seed": int(spec.seed), "budget": int(spec.budget), "kind": spec.kind,
                 "mbo": spec.mbo, "fine": spec.fine, "restart": spec.restart, "code": spec.code,
                 "key": _jsonable(spec.key())}
+    if fit is not None:
+        settings["shape_fit"] = _jsonable(fit)
     return result, settings
 
 
@@ -606,7 +624,10 @@ def _run_task(spec: RunSpec, stale_ok: bool = True) -> str:  # Dask task
 
 
 def scorer_bodies(truth: str, choice: str) -> list[str]:
-    want = {"s1": ["S1"], "matching": [truth], "both": ["S1", truth]}[choice]
+    """The scorer bodies of a truth body: "s1" S1; "matching" the truth's own; "both"; "fitted" S1 fitted to
+    each dataset's first frame (:mod:`estimator.shape`, "S1-fitted"); "all" the three."""
+    want = {"s1": ["S1"], "matching": [truth], "both": ["S1", truth], "fitted": ["S1-fitted"],
+            "all": ["S1", truth, "S1-fitted"]}[choice]
     return list(dict.fromkeys(want))
 
 
@@ -753,7 +774,14 @@ def run_metrics(spec: RunSpec) -> dict:
     err = np.asarray(doc["errors_mm"], dtype=np.float64)[1:]
     from scenes.body import get_body
 
-    m_est = markers(est, get_body(spec.scorer, coarse=True).skeleton)  # as tools.experiments.track
+    from estimator import shape
+
+    fit = doc["settings"].get("shape_fit")
+    if shape.fitted_base(spec.scorer) is not None and not isinstance(fit, dict):
+        raise ValueError(f"{spec.path}: settings field 'shape_fit' is missing; a {spec.scorer} run records its fit")
+    sk_est = (Skeleton.from_subject(shape.subject_from_fit(fit["base"], fit)) if fit is not None
+              else get_body(spec.scorer, coarse=True).skeleton)
+    m_est = markers(est, sk_est)  # as tools.experiments.track
     sk_truth = Skeleton.from_subject(spec.truth)  # as gidrmbo generate's markers3d
     m_mir = markers(layout.mirror(truth), sk_truth)
     mir = np.linalg.norm(m_est - m_mir, axis=-1).mean(axis=-1)[1:]

@@ -211,7 +211,7 @@ def read_run(path) -> dict:
 def run_estimation(dataset_dir, out, tracker: str = "gidrmbo", model_path=None, frames: str | None = None,
                    resolution=(160, 120), backend: str = "auto", subject: str | None = None, coarse: bool = True,
                    budget: int | None = None, seed: int = 0, progress: bool = True, paper_search: bool = False,
-                   init: str = "truth", restart: bool | None = None) -> Path:
+                   init: str = "truth", restart: bool | None = None, fit_shape: bool = False) -> Path:
     """Library entry of `gidrmbo estimate`: track a dataset, write a run directory, return its path.
 
     The scorer's body is ``subject`` (default: the dataset's subject), coarse by default. ``paper_search``
@@ -220,17 +220,18 @@ def run_estimation(dataset_dir, out, tracker: str = "gidrmbo", model_path=None, 
     lets it start again by itself when it loses the body (:mod:`estimator.initialise`; default: on for
     GIDRMBO, except for the paper's setting, ``paper_search`` with ``init='truth'``). Measured on
     walk-1..3 (truth S1, 12 seeds, 50 frames): 36.2 -> 33.4 mm mean, worst frame 172 -> 120 mm, at 152-159
-    instead of 149 evaluations per frame.
+    instead of 149 evaluations per frame. ``fit_shape`` fits the scorer body's bone lengths and girth to the
+    first frame's silhouettes and true pose before tracking (:mod:`estimator.shape`; needs ``init='truth'``).
     """
     out = Path(out)
     with atomic.DirLock(out):  # held from the first check to the last file: a second writer is refused
         check_run_replaceable(out)  # before any work, not after
         return _estimate(dataset_dir, out, tracker, model_path, frames, resolution, backend, subject, coarse,
-                         budget, seed, progress, paper_search, init, restart)
+                         budget, seed, progress, paper_search, init, restart, fit_shape)
 
 
 def _estimate(dataset_dir, out, tracker, model_path, frames, resolution, backend, subject, coarse, budget, seed,
-              progress, paper_search, init, restart) -> Path:
+              progress, paper_search, init, restart, fit_shape=False) -> Path:
     from render.scorer import Scorer
 
     if init not in INIT_MODES:
@@ -247,7 +248,15 @@ def _estimate(dataset_dir, out, tracker, model_path, frames, resolution, backend
         raise ValueError(f"--frames: window {start}:{stop} has no frame to track after the first (needs >= 2 frames)")
     model = load_model(model_path) if model_path else None  # a GIDRM or an ActivityModel
     subj = subject or ds.subject
-    body = body_mod.get_body(subj, coarse=coarse)
+    body, fit = body_mod.get_body(subj, coarse=coarse), None
+    if fit_shape:
+        if init != "truth":
+            raise ValueError("--fit-shape: fits the body at the known first pose; needs --init truth")
+        from estimator import shape
+
+        fitted, fit = shape.fit_to_dataset(subj, ds, frame=start)
+        fit = {"base": subj, **fit}
+        body = shape.shaped_body(fitted) if coarse else body_mod.build_body(fitted)
     with Scorer(body, ds.cameras, resolution=resolution, backend=backend) as scorer:
         if budget is None and tracker != "gidrmbo":
             budget = make_tracker("gidrmbo", scorer, model).evaluations_per_frame if model else DEFAULT_BUDGET
@@ -269,4 +278,6 @@ def _estimate(dataset_dir, out, tracker, model_path, frames, resolution, backend
                 "frames": [start, stop], "resolution": list(resolution), "backend": backend_name,
                 "scorer_body": body.name, "seed": seed, "budget": budget, "paper_search": bool(paper_search),
                 "init": init, "restart": restart}
+    if fit is not None:
+        settings["shape_fit"] = fit
     return _write_run(out, result, settings)

@@ -98,13 +98,24 @@ def overlay_tile(observed: np.ndarray, model: np.ndarray) -> np.ndarray:
     return img
 
 
+def run_body(settings: dict, default_subject: str):
+    """The (full) body a run scored with: its subject's, or the one its shape fit made (``shape_fit``)."""
+    from scenes.body import build_body, get_body
+
+    fit = settings.get("shape_fit")
+    if isinstance(fit, dict):
+        from estimator.shape import subject_from_fit
+
+        return build_body(subject_from_fit(fit["base"], fit))
+    return get_body(settings.get("scorer_body", default_subject).replace("-coarse", ""))
+
+
 def overlay_rows(run: dict, frames, width: int = 320) -> list[np.ndarray]:
     """One RGB row (H, C*width, 3) per run frame index in ``frames``: observed vs estimated
     silhouettes of every camera, labelled with the frame's error."""
     from PIL import Image, ImageDraw
 
     from render.silhouettes import Renderer
-    from scenes.body import get_body
     from tools.dataset import open_dataset
 
     s = run["settings"]
@@ -113,9 +124,8 @@ def overlay_rows(run: dict, frames, width: int = 320) -> list[np.ndarray]:
     w0, h0 = ds.resolution
     h = int(round(width * h0 / w0))
     cams = [c.scaled(width, h) for c in ds.cameras]
-    body_name = s.get("scorer_body", ds.subject).replace("-coarse", "")
     frames = np.asarray(frames, dtype=int)
-    with Renderer(get_body(body_name), cams) as r:
+    with Renderer(run_body(s, ds.subject), cams) as r:
         model = r.render(run["estimates"][frames])["silhouette"]
     rows = []
     for k, t in enumerate(frames):

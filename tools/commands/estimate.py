@@ -11,7 +11,8 @@ def estimate(args) -> int:
     out = run_estimation(args.dataset, args.out, tracker=args.tracker, model_path=args.model, frames=args.frames,
                          resolution=parse_resolution(args.resolution), backend=args.backend, subject=args.subject,
                          coarse=not args.full_body, budget=args.budget, seed=args.seed, progress=not args.quiet,
-                         paper_search=args.paper_search, init=args.init, restart=args.restart)
+                         paper_search=args.paper_search, init=args.init, restart=args.restart,
+                         fit_shape=args.fit_shape)
     r = read_run(out)
     s = r["summary"]
     if "starts" in r:
@@ -44,6 +45,10 @@ def register(sub) -> None:
                    help="scorer backend (auto: the fastest measured on this machine, cached)")
     p.add_argument("--subject", help="body the scorer uses (default: the dataset's subject)")
     p.add_argument("--full-body", action="store_true", help="score with the full mesh instead of the coarse one")
+    p.add_argument("--fit-shape", action="store_true",
+                   help="fit the scorer body's bone lengths and girth to the first frame (its silhouettes and "
+                        "true pose) before tracking: for a person built otherwise than --subject (needs --init "
+                        "truth; about 4 s)")
     p.add_argument("--budget", type=int, help="objective evaluations per frame for baselines "
                                               "(default: the same as GIDRMBO's)")
     p.add_argument("--paper-search", action="store_true",
