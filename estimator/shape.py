@@ -113,7 +113,16 @@ def subject_from_fit(base: str, info: dict) -> Subject:
     """The fitted Subject again from a fit's record (``info["scales"]``, e.g. as a run stores it)."""
     from scenes.skeleton import get_subject
 
-    return shaped_subject(get_subject(base), {str(k): float(v) for k, v in info["scales"].items()})
+    scales = info.get("scales") if isinstance(info, dict) else None
+    if not (isinstance(scales, dict) and scales and all(k in GROUPS for k in scales)
+            and all(isinstance(v, (int, float)) and np.isfinite(v) and 0.5 <= v <= 2.0 for v in scales.values())):
+        raise ValueError(f"shape fit: field 'scales' must map groups of {', '.join(GROUPS)} to factors in [0.5, 2], "
+                         f"got {scales!r:.120}")
+    try:
+        subject = get_subject(str(base))
+    except KeyError as e:
+        raise ValueError(f"shape fit: field 'base': {e.args[0]}") from None
+    return shaped_subject(subject, {str(k): float(v) for k, v in scales.items()})
 
 
 __all__ = ["GROUPS", "FITTED", "shaped_subject", "shaped_body", "fit_shape", "fitted_base", "fit_to_dataset",

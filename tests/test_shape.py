@@ -77,3 +77,10 @@ def test_estimate_fit_shape_records_the_fit_and_reads_markers_from_it(tmp_path, 
     assert main(common + ["--fit-shape", "--init", "auto", "--tracker", "gidrmbo", "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err.strip()
     assert "--fit-shape" in err and "\n" not in err and not (tmp_path / "x").exists()
+
+
+def test_a_damaged_fit_record_is_one_clear_error():
+    for info, base in (({"scales": {"thigh": "long"}}, "S1"), ({"scales": {"thigh": 9.0}}, "S1"),
+                       ({"scales": {}}, "S1"), ([], "S1"), ({"scales": {"thigh": 0.9}}, "S9")):
+        with pytest.raises(ValueError, match="shape fit: field '(scales|base)'"):
+            subject_from_fit(base, info)

@@ -777,9 +777,9 @@ def run_metrics(spec: RunSpec) -> dict:
     from estimator import shape
 
     fit = doc["settings"].get("shape_fit")
-    if shape.fitted_base(spec.scorer) is not None and not isinstance(fit, dict):
+    if (shape.fitted_base(spec.scorer) is not None or fit is not None) and not isinstance(fit, dict):
         raise ValueError(f"{spec.path}: settings field 'shape_fit' is missing; a {spec.scorer} run records its fit")
-    sk_est = (Skeleton.from_subject(shape.subject_from_fit(fit["base"], fit)) if fit is not None
+    sk_est = (Skeleton.from_subject(shape.subject_from_fit(fit.get("base"), fit)) if fit is not None
               else get_body(spec.scorer, coarse=True).skeleton)
     m_est = markers(est, sk_est)  # as tools.experiments.track
     sk_truth = Skeleton.from_subject(spec.truth)  # as gidrmbo generate's markers3d

@@ -103,10 +103,12 @@ def run_body(settings: dict, default_subject: str):
     from scenes.body import build_body, get_body
 
     fit = settings.get("shape_fit")
-    if isinstance(fit, dict):
+    if fit is not None:
         from estimator.shape import subject_from_fit
 
-        return build_body(subject_from_fit(fit["base"], fit))
+        if not isinstance(fit, dict):
+            raise ValueError(f"run settings field 'shape_fit': expected an object, got {type(fit).__name__}")
+        return build_body(subject_from_fit(fit.get("base"), fit))
     return get_body(settings.get("scorer_body", default_subject).replace("-coarse", ""))
 
 
