@@ -140,3 +140,15 @@ def test_bench_tracker_compares_every_tracker_at_one_budget(workdir, capsys):
     assert res["results"]["gidrmbo"]["mean_mm"] == res["results"]["gidrmbo --no-restart"]["mean_mm"]
     assert main(["bench", "tracker", "--dataset", str(workdir / "ds"), "--frames", "4"]) == 2
     assert "--model" in capsys.readouterr().err
+
+
+def test_bench_side_by_side_gives_the_same_tracks_and_larger_batches(workdir, capsys):
+    assert main(["bench", "side-by-side", "--dataset", str(workdir / "ds"), "--model", str(workdir / "model.npz"),
+                 "--frames", "3", "--members", "1,3", "--backends", "cpu", "--json", "--no-progress"]) == 0
+    rows = json.loads(capsys.readouterr().out)["rows"]
+    assert [r["members"] for r in rows] == [1, 3] and all(r["identical"] and r["backend"] == "cpu" for r in rows)
+    assert rows[1]["mean_batch"] > 2 * rows[0]["mean_batch"]  # three trackers' requests in each call
+    for bad in (["--members", "0"], ["--backends", "vulkan"]):
+        assert main(["bench", "side-by-side", "--dataset", str(workdir / "ds"), "--model",
+                     str(workdir / "model.npz"), *bad]) == 2
+        assert bad[0] in capsys.readouterr().err
