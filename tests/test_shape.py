@@ -60,7 +60,7 @@ def test_shaped_subjects_and_their_records():
 
 def test_estimate_fit_shape_records_the_fit_and_reads_markers_from_it(tmp_path, capsys):
     """`estimate --subject S1 --fit-shape` on a person built like S3: the run stores the fit, and the first
-    frame (the true pose) already errs less with the fitted skeleton; --init auto is refused in one line."""
+    frame (the true pose) already errs less with the fitted skeleton."""
     from tools.cli import main
     from tools.experiments import read_run
 
@@ -74,9 +74,7 @@ def test_estimate_fit_shape_records_the_fit_and_reads_markers_from_it(tmp_path, 
     rec = fit["settings"]["shape_fit"]
     assert rec["base"] == "S1" and set(rec["scales"]) == set(GROUPS) and "shape_fit" not in plain["settings"]
     assert fit["errors_mm"][0] < 0.6 * plain["errors_mm"][0]
-    assert main(common + ["--fit-shape", "--init", "auto", "--tracker", "gidrmbo", "--out", str(tmp_path / "x")]) == 2
-    err = capsys.readouterr().err.strip()
-    assert "--fit-shape" in err and "\n" not in err and not (tmp_path / "x").exists()
+    assert rec["at"] == "true pose"
 
 
 def test_a_damaged_fit_record_is_one_clear_error():
@@ -84,3 +82,21 @@ def test_a_damaged_fit_record_is_one_clear_error():
                        ({"scales": {}}, "S1"), ([], "S1"), ({"scales": {"thigh": 0.9}}, "S9")):
         with pytest.raises(ValueError, match="shape fit: field '(scales|base)'"):
             subject_from_fit(base, info)
+
+
+@pytest.mark.slow
+def test_estimate_fit_shape_without_the_first_pose_fits_at_the_start_search_pose(tmp_path):
+    """With --init auto the body is fitted at the pose the start search finds (twice), and the run records
+    the searches' cost."""
+    from tools.cli import main
+    from tools.experiments import AUTO_FIT_ROUNDS, read_run
+
+    assert main(["train", "--scene", "walk-loop", "--fps", "20", "--max-iter", "40", "--out",
+                 str(tmp_path / "m.npz"), "--quiet"]) == 0
+    assert main(["generate", "--scene", "walk-loop", "--subject", "S3", "--frames", "3", "--fps", "20", "--seed", "1",
+                 "--resolution", "320x240", "--out", str(tmp_path / "ds"), "--quiet"]) == 0
+    assert main(["estimate", str(tmp_path / "ds"), "--model", str(tmp_path / "m.npz"), "--subject", "S1",
+                 "--init", "auto", "--fit-shape", "--backend", "cpu", "--out", str(tmp_path / "run"), "--quiet"]) == 0
+    rec = read_run(tmp_path / "run")["settings"]["shape_fit"]
+    assert rec["at"].startswith("start-search pose") and rec["start_evaluations"] >= AUTO_FIT_ROUNDS * 100
+    assert np.median([v for g, v in rec["scales"].items() if g != "girth"]) < 1.0  # S3 is shorter than S1

@@ -15,12 +15,13 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from estimator import metrics
+from estimator import shape as shape_mod
 from estimator.activities import ActivityModel, load_model
 from estimator.trackers import DEFAULT_BUDGET, make_tracker
 from scenes import body as body_mod
 from scenes import atomic, layout
 from scenes.jsonio import integer, number, read_json
-from scenes.skeleton import Skeleton, markers
+from scenes.skeleton import Skeleton, get_subject, markers
 from tools import __version__
 from tools.dataset import open_dataset
 from tools.sources import parse_window
@@ -221,13 +222,42 @@ def run_estimation(dataset_dir, out, tracker: str = "gidrmbo", model_path=None, 
     GIDRMBO, except for the paper's setting, ``paper_search`` with ``init='truth'``). Measured on
     walk-1..3 (truth S1, 12 seeds, 50 frames): 36.2 -> 33.4 mm mean, worst frame 172 -> 120 mm, at 152-159
     instead of 149 evaluations per frame. ``fit_shape`` fits the scorer body's bone lengths and girth to the
-    first frame's silhouettes and true pose before tracking (:mod:`estimator.shape`; needs ``init='truth'``).
+    first frame before tracking (:mod:`estimator.shape`): at the true pose, or with ``init='auto'`` at the pose
+    the start search finds (measured on walk-1..3, truth MH scored from S1, 3 seeds, mean after frame 10:
+    91.7 -> 55.6 mm; with truth S1 it costs: 35.2 -> 42.8 mm, so use it for a person built unlike ``subject``).
     """
     out = Path(out)
     with atomic.DirLock(out):  # held from the first check to the last file: a second writer is refused
         check_run_replaceable(out)  # before any work, not after
         return _estimate(dataset_dir, out, tracker, model_path, frames, resolution, backend, subject, coarse,
                          budget, seed, progress, paper_search, init, restart, fit_shape)
+
+
+AUTO_FIT_ROUNDS = 2  # --fit-shape --init auto: start from the silhouettes, fit the body there, twice
+
+
+def _fit_body(ds, frame: int, subject: str, init: str, tracker: str, model, resolution, backend: str, seed: int):
+    """The scorer's subject fitted to frame ``frame`` (:mod:`estimator.shape`) and the fit's record: at the
+    true pose (``init='truth'``), or with ``init='auto'`` at the pose the start search finds from the
+    silhouettes, :data:`AUTO_FIT_ROUNDS` times (each round's search with the body of the round before;
+    the searches' evaluations are in the record, ``start_evaluations``)."""
+    from estimator.initialise import SelfStartingTracker
+    from render.scorer import Scorer
+
+    if init == "truth":
+        fitted, info = shape_mod.fit_to_dataset(subject, ds, frame=frame)
+        return fitted, {"base": subject, "at": "true pose", **info}
+    sil = [np.asarray(m) for m in np.asarray(ds.silhouettes[frame])]
+    fitted, spent = get_subject(subject), 0
+    for _ in range(AUTO_FIT_ROUNDS):
+        with Scorer(shape_mod.shaped_body(fitted), ds.cameras, resolution=resolution, backend=backend) as sc:
+            trk = SelfStartingTracker(make_tracker(tracker, sc, model, seed=seed, fps=ds.fps), restart=False,
+                                      seed=seed)
+            pose = trk.start(sil)
+            spent += trk.evaluations
+        fitted, info = shape_mod.fit_shape(get_subject(subject), ds.cameras, sil, pose)
+    return fitted, {"base": subject, "at": f"start-search pose ({AUTO_FIT_ROUNDS} rounds)", **info,
+                    "start_evaluations": int(spent)}
 
 
 def _estimate(dataset_dir, out, tracker, model_path, frames, resolution, backend, subject, coarse, budget, seed,
@@ -250,13 +280,8 @@ def _estimate(dataset_dir, out, tracker, model_path, frames, resolution, backend
     subj = subject or ds.subject
     body, fit = body_mod.get_body(subj, coarse=coarse), None
     if fit_shape:
-        if init != "truth":
-            raise ValueError("--fit-shape: fits the body at the known first pose; needs --init truth")
-        from estimator import shape
-
-        fitted, fit = shape.fit_to_dataset(subj, ds, frame=start)
-        fit = {"base": subj, **fit}
-        body = shape.shaped_body(fitted) if coarse else body_mod.build_body(fitted)
+        fitted, fit = _fit_body(ds, start, subj, init, tracker, model, resolution, backend, seed)
+        body = shape_mod.shaped_body(fitted) if coarse else body_mod.build_body(fitted)
     with Scorer(body, ds.cameras, resolution=resolution, backend=backend) as scorer:
         if budget is None and tracker != "gidrmbo":
             budget = make_tracker("gidrmbo", scorer, model).evaluations_per_frame if model else DEFAULT_BUDGET

@@ -46,9 +46,9 @@ def register(sub) -> None:
     p.add_argument("--subject", help="body the scorer uses (default: the dataset's subject)")
     p.add_argument("--full-body", action="store_true", help="score with the full mesh instead of the coarse one")
     p.add_argument("--fit-shape", action="store_true",
-                   help="fit the scorer body's bone lengths and girth to the first frame (its silhouettes and "
-                        "true pose) before tracking: for a person built otherwise than --subject (needs --init "
-                        "truth; about 4 s)")
+                   help="fit the scorer body's bone lengths and girth to the first frame before tracking, at its "
+                        "true pose (or, with --init auto, at the pose found from the silhouettes): for a person "
+                        "built otherwise than --subject (about 4 s; 20 s with --init auto)")
     p.add_argument("--budget", type=int, help="objective evaluations per frame for baselines "
                                               "(default: the same as GIDRMBO's)")
     p.add_argument("--paper-search", action="store_true",
