@@ -64,6 +64,11 @@ def fit_shape(base: Subject, cameras, silhouettes, pose, resolution=(320, 240), 
     from render.scorer import Scorer
 
     pose = layout.validate_poses(pose, where="fit_shape: pose")
+    if not 0.0 < bound <= 0.5:
+        raise ValueError(f"fit_shape: bound expected in (0, 0.5], got {bound}")
+    groups = tuple(groups)
+    if not groups or any(g not in GROUPS for g in groups):
+        raise ValueError(f"fit_shape: groups expected a non-empty selection of {', '.join(GROUPS)}, got {groups}")
     cache: dict = {}
 
     def score(scales: dict) -> float:
@@ -101,12 +106,31 @@ def fitted_base(name: str) -> str | None:
     return name[:-len(FITTED)] if name.endswith(FITTED) and len(name) > len(FITTED) else None
 
 
+def frame_silhouettes(dataset, frame: int) -> list:
+    """A dataset frame's masks as trackers see them: None for a view the dataset marks unobserved."""
+    sil = [np.asarray(m) for m in np.asarray(dataset.silhouettes[frame])]
+    observed = getattr(dataset, "observed", None)
+    if observed is not None:
+        sil = [m if seen else None for m, seen in zip(sil, np.asarray(observed[frame], bool))]
+    return sil
+
+
+def fittable(base: str) -> None:
+    """ValueError unless ``base`` is a parametric subject (S1-S3) whose dimensions the fit can scale."""
+    from scenes.skeleton import SUBJECTS
+
+    if base not in SUBJECTS:
+        raise ValueError(f"--fit-shape: scales the parametric bodies {', '.join(SUBJECTS)}; {base!r} is a fixed "
+                         f"mesh (give --subject S1, say)")
+
+
 def fit_to_dataset(base: str, dataset, frame: int = 0, **opts) -> tuple[Subject, dict]:
     """:func:`fit_shape` of subject ``base`` to a dataset's frame ``frame`` (its silhouettes and true pose)."""
     from scenes.skeleton import get_subject
 
-    sil = [np.asarray(m) for m in np.asarray(dataset.silhouettes[frame])]
-    return fit_shape(get_subject(base), dataset.cameras, sil, np.asarray(dataset.poses[frame]), **opts)
+    fittable(base)
+    return fit_shape(get_subject(base), dataset.cameras, frame_silhouettes(dataset, frame),
+                     np.asarray(dataset.poses[frame]), **opts)
 
 
 def subject_from_fit(base: str, info: dict) -> Subject:
@@ -126,4 +150,4 @@ def subject_from_fit(base: str, info: dict) -> Subject:
 
 
 __all__ = ["GROUPS", "FITTED", "shaped_subject", "shaped_body", "fit_shape", "fitted_base", "fit_to_dataset",
-           "subject_from_fit"]
+           "subject_from_fit", "frame_silhouettes", "fittable"]

@@ -17,6 +17,7 @@ the :class:`render.Scorer` interface that trackers use (``observe``, ``valid``, 
 from __future__ import annotations
 
 import threading
+import time
 
 import numpy as np
 
@@ -37,6 +38,15 @@ class ScorerView:
         w, h = self.resolution
         self.masks = np.zeros((len(self.cameras), h, w), bool)
         self.valid = np.zeros(len(self.cameras), bool)
+        # seconds this member spent waiting for shared calls, and its share of those calls' time (by its
+        # hypotheses): its own time is wall time - waited_s + shared_s
+        self.waited_s = self.shared_s = 0.0
+
+    @property
+    def own_seconds_offset(self) -> float:
+        """What to add to this member's wall-clock time to get its own: its share of the shared calls
+        minus the time it waited for them (which includes the other members' work)."""
+        return self.shared_s - self.waited_s
 
     @property
     def n_views(self) -> int:
@@ -71,15 +81,20 @@ class SharedScorer:
         self._cv = threading.Condition()
         self._pending: list[dict] = []
         self._active = 0
+        self._closed: BaseException | None = None  # set when the serving thread stops early
         self.calls = self.hypotheses = 0
 
     def _request(self, view: ScorerView, Y: np.ndarray) -> np.ndarray:
         slot = {"view": view, "masks": view.masks, "Y": Y, "done": False, "result": None, "error": None}
+        t0 = time.perf_counter()
         with self._cv:
+            if self._closed is not None:
+                raise RuntimeError("side by side: the serving thread has stopped") from self._closed
             self._pending.append(slot)
             self._cv.notify_all()
             while not slot["done"]:
                 self._cv.wait()
+        view.waited_s += time.perf_counter() - t0
         if slot["error"] is not None:
             raise slot["error"]
         return slot["result"]
@@ -95,6 +110,7 @@ class SharedScorer:
                 sets.append(s["masks"])
         which = np.concatenate([np.full(len(s["Y"]), index[id(s["masks"])], np.int64) for s in batch])
         Y = np.concatenate([s["Y"] for s in batch])
+        t0 = time.perf_counter()
         try:
             counts = _backends.counts_grouped(self.scorer.backend, Y, np.stack(sets), which)
             self.calls += 1
@@ -105,9 +121,14 @@ class SharedScorer:
         except Exception as e:  # every member of the batch raises it
             for s in batch:
                 s["error"] = e
-        for s in batch:
-            s["done"] = True
-        self._cv.notify_all()
+        finally:  # (a KeyboardInterrupt too: the members are released before it goes on)
+            dt = time.perf_counter() - t0
+            for s in batch:
+                s["view"].shared_s += dt * len(s["Y"]) / max(1, len(Y))
+                if s["result"] is None and s["error"] is None:
+                    s["error"] = RuntimeError("side by side: the shared call was interrupted")
+                s["done"] = True
+            self._cv.notify_all()
 
     def run(self, jobs: list) -> list:
         """Run ``jobs`` (callables taking a :class:`ScorerView`) side by side, each in its own thread, serving
@@ -126,20 +147,38 @@ class SharedScorer:
                     self._active -= 1
                     self._cv.notify_all()
 
-        with self._cv:
-            self._active = len(jobs)
         threads = [threading.Thread(target=member, args=(i,), daemon=True, name=f"gidrmbo-member-{i}")
                    for i in range(len(jobs))]
-        for t in threads:
-            t.start()
-        with self._cv:
-            while self._active > 0 or self._pending:
-                if self._pending and len(self._pending) >= self._active:
-                    self._flush()
-                else:
-                    self._cv.wait()
-        for t in threads:
-            t.join()
+        self._closed = None
+        started = []
+        try:
+            for t in threads:
+                with self._cv:
+                    self._active += 1
+                try:
+                    t.start()
+                except BaseException:
+                    with self._cv:
+                        self._active -= 1
+                    raise
+                started.append(t)
+            with self._cv:
+                while self._active > 0 or self._pending:
+                    if self._pending and len(self._pending) >= self._active:
+                        self._flush()
+                    else:
+                        self._cv.wait()
+        except BaseException as e:  # stop serving: release every waiting member with an error, then join
+            with self._cv:
+                self._closed = e
+                for s in self._pending:
+                    s["error"], s["done"] = RuntimeError("side by side: the serving thread has stopped"), True
+                self._pending = []
+                self._cv.notify_all()
+            raise
+        finally:
+            for t in started:
+                t.join()
         first = next((e for e in errors if e is not None), None)
         if first is not None:
             raise first

@@ -195,3 +195,5 @@ def test_runs_side_by_side_give_the_same_numbers_as_one_after_another(tmp_path):
                                   for r, a in zip(xe.table_json(three), xe.table_json(one))]
     runs = sorted((tmp_path / "three" / "runs").rglob("run.json"))
     assert len(runs) == 3 and all(json.loads(p.read_text())["settings"]["side_by_side"] == 3 for p in runs)
+    with pytest.raises(ValueError, match="--side-by-side: .*--workers 1"):
+        xe.validate(xe.Settings.quick_settings(tmp_path / "x", workers=2, side_by_side=4))

@@ -231,3 +231,30 @@ def test_trackers_side_by_side_on_one_scorer_track_as_they_do_alone(body):
 
         with pytest.raises(ValueError, match="hypotheses"):
             SharedScorer(sc).run([job(0, [0, 1, 2]), broken])
+
+
+def test_side_by_side_stops_cleanly_when_the_serving_call_is_interrupted(body):
+    """An interrupt inside the shared backend call (Ctrl-C) ends run() with it, and no member thread is left
+    waiting: every one gets an error and is joined."""
+    import threading
+
+    from render.batching import SharedScorer
+
+    class Interrupting:
+        nv = 3
+
+        def counts_grouped(self, Y, observations, which):
+            raise KeyboardInterrupt
+
+    fake = SimpleNamespace(body=body, cameras=humaneva3(*RES), resolution=RES, S=100.0, alpha=0.5,
+                           backend_name="fake", backend=Interrupting())
+    obs, Y0 = _observation_sets(body, humaneva3(*RES), 1)
+
+    def job(view):
+        view.observe(list(obs[0]))
+        return view.score(Y0)
+
+    before = threading.active_count()
+    with pytest.raises(KeyboardInterrupt):
+        SharedScorer(fake).run([job, job, job])
+    assert threading.active_count() == before

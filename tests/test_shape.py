@@ -100,3 +100,20 @@ def test_estimate_fit_shape_without_the_first_pose_fits_at_the_start_search_pose
     rec = read_run(tmp_path / "run")["settings"]["shape_fit"]
     assert rec["at"].startswith("start-search pose") and rec["start_evaluations"] >= AUTO_FIT_ROUNDS * 100
     assert np.median([v for g, v in rec["scales"].items() if g != "girth"]) < 1.0  # S3 is shorter than S1
+
+
+def test_the_fit_sees_only_what_the_tracker_sees_and_refuses_fixed_meshes():
+    from types import SimpleNamespace
+
+    from estimator.shape import fittable, frame_silhouettes
+
+    sil = np.ones((2, 3, 4, 5), bool)
+    ds = SimpleNamespace(silhouettes=sil, observed=np.array([[True, False, True], [True, True, True]]))
+    got = frame_silhouettes(ds, 0)
+    assert got[1] is None and got[0].shape == (4, 5) and got[2] is not None
+    assert all(m is not None for m in frame_silhouettes(SimpleNamespace(silhouettes=sil), 0))
+    fittable("S2")
+    with pytest.raises(ValueError, match="--fit-shape: .*'MH' is a fixed mesh"):
+        fittable("MH")
+    with pytest.raises(ValueError, match="bound"):
+        fit_shape(get_subject("S1"), humaneva3(*RES), [None] * 3, _walking_pose("S1"), bound=0.8)

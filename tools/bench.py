@@ -356,8 +356,15 @@ def bench_side_by_side(dataset=None, model=None, frames: int = 20, members=(4, 1
 
         bar = tqdm(total=len(backends) * len(members), desc="bench side-by-side", unit="case",
                    disable=(not progress) or None)
+        skipped = {}
         for backend in backends:
-            with Scorer(body, ds.cameras, resolution=resolution, backend=backend) as scorer:
+            try:
+                scorer = Scorer(body, ds.cameras, resolution=resolution, backend=backend)
+            except (RuntimeError, ImportError, OSError) as exc:  # e.g. no OpenGL 4.5 context here
+                skipped[backend] = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+                bar.update(len(members))
+                continue
+            with scorer:
                 job(10_000)(scorer)  # warm-up (kernels, GL objects)
                 for k in members:
                     t0 = time.perf_counter()
@@ -376,7 +383,7 @@ def bench_side_by_side(dataset=None, model=None, frames: int = 20, members=(4, 1
                     bar.update()
         bar.close()
     return {"frames": int(stop - 1), "resolution": list(resolution), "cpu_count": os.cpu_count(),
-            "machine": platform.machine(), "dataset": str(dataset), "rows": rows}
+            "machine": platform.machine(), "dataset": str(dataset), "rows": rows, "skipped": skipped}
 
 
 def format_side_by_side(res: dict) -> str:
@@ -390,4 +397,5 @@ def format_side_by_side(res: dict) -> str:
         lines.append(f"{r['backend']:<10}{r['members']:>9}{r['one_after_another_frames_per_s']:>12.1f}"
                      f"{r['side_by_side_frames_per_s']:>15.1f}{r['ratio']:>7.2f}x{r['mean_batch']:>10.0f}"
                      f"{'yes' if r['identical'] else 'NO':>13}")
+    lines += [f"{b}: skipped ({why})" for b, why in res.get("skipped", {}).items()]
     return "\n".join(lines)

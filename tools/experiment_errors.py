@@ -157,6 +157,9 @@ def validate(s: Settings) -> Settings:
             raise ValueError(f"--bodies: unknown body {b!r}; expected some of {', '.join(BODIES)}")
     if not s.bodies:
         raise ValueError("--bodies: expected at least one body")
+    if s.side_by_side is not None and int(s.workers) > 1 and int(s.side_by_side) > 1:
+        raise ValueError("--side-by-side: runs side by side share one scorer in one process; give it with "
+                         "--workers 1, not with several workers")
     if s.scorer_body not in SCORER_CHOICES:
         raise ValueError(f"--scorer-body: expected one of {', '.join(SCORER_CHOICES)}, got {s.scorer_body!r}")
     for t in s.trackers or ():
@@ -501,11 +504,12 @@ def scoring_body(name: str, dataset_path: str | None = None, ds=None):
     base = shape.fitted_base(name)
     if base is None:
         return get_body(name, coarse=True), None
+    shape.fittable(base)
     fits = _PROC.setdefault("fits", {})
     key = (str(dataset_path), name)
     if key not in fits:
         subject, info = shape.fit_to_dataset(base, ds if ds is not None else _dataset(dataset_path))
-        fits[key] = (shape.shaped_body(subject), {"base": base, **info})
+        fits[key] = (shape.shaped_body(subject), {"base": base, "at": "true pose", **info})
     return fits[key]
 
 
@@ -573,7 +577,8 @@ def run_one(spec: RunSpec, stale_ok: bool = True) -> str:
         return spec.path
     ds = _dataset(spec.dataset)
     scorer = _scorer(spec.scorer, ds.cameras, spec.resolution, spec.backend, spec.dataset, ds)
-    write_run(spec.path, *_track_spec(spec, scorer, ds))
+    result, settings = _track_spec(spec, scorer, ds)
+    write_run(spec.path, result, {**settings, "side_by_side": 1})
     return spec.path
 
 
@@ -594,9 +599,11 @@ def run_side_by_side(specs: list[RunSpec], stale_ok: bool = True) -> list[str]:
     for spec in todo:  # the models are loaded here, not in the member threads
         if spec.tracker == "gidrmbo":
             _model(spec.model, spec.model_sha256)
-    results = SharedScorer(scorer).run([lambda view, sp=sp: _track_spec(sp, view, ds) for sp in todo])
-    for spec, (result, settings) in zip(todo, results):
+    def job(view, spec):  # each run is written as soon as it ends (one failing run loses only itself)
+        result, settings = _track_spec(spec, view, ds)
         write_run(spec.path, result, {**settings, "side_by_side": len(todo)})
+
+    SharedScorer(scorer).run([lambda view, sp=sp: job(view, sp) for sp in todo])
     return [sp.path for sp in specs]
 
 
@@ -607,7 +614,10 @@ def _track_spec(spec: RunSpec, scorer, ds) -> tuple[dict, dict]:
     model = _model(spec.model, spec.model_sha256) if spec.tracker == "gidrmbo" else None
     trk = make_run_tracker(spec, scorer, model, ds.fps)
     body, fit = scoring_body(spec.scorer, spec.dataset, ds)
+    offset0 = getattr(scorer, "own_seconds_offset", 0.0)
     result = track(ds, trk, 0, ds.n_frames, body.skeleton, progress=False)
+    # side by side (render.batching): the run's own time, not the time it waited for the other runs
+    result["seconds"] = max(0.0, result["seconds"] + getattr(scorer, "own_seconds_offset", 0.0) - offset0)
     settings = {"dataset": str(Path(spec.dataset).resolve()), "tracker": spec.tracker, "model": spec.model,
                 "frames": [0, int(ds.n_frames)], "resolution": list(spec.resolution),
                 "backend": scorer.backend_name, "scorer_body": body.name, "truth_body": spec.truth,
@@ -721,7 +731,7 @@ def execute(specs: list[RunSpec], workers: int = 1, progress: bool = True, stale
     bar = tqdm(total=len(specs), initial=len(specs) - len(todo), unit="run", desc=desc,
                disable=(not progress) or None, file=sys.stderr)
     if side_by_side is None:
-        side_by_side = side_by_side_default(todo[0].backend) if todo else 1
+        side_by_side = side_by_side_default(todo[0].backend) if todo and workers <= 1 else 1
     try:
         if workers <= 1 and side_by_side > 1 and len(todo) > 1:
             groups: dict = {}
@@ -777,10 +787,15 @@ def run_metrics(spec: RunSpec) -> dict:
     from estimator import shape
 
     fit = doc["settings"].get("shape_fit")
-    if (shape.fitted_base(spec.scorer) is not None or fit is not None) and not isinstance(fit, dict):
+    if shape.fitted_base(spec.scorer) is not None and fit is None:
         raise ValueError(f"{spec.path}: settings field 'shape_fit' is missing; a {spec.scorer} run records its fit")
-    sk_est = (Skeleton.from_subject(shape.subject_from_fit(fit.get("base"), fit)) if fit is not None
-              else get_body(spec.scorer, coarse=True).skeleton)
+    if fit is not None and not isinstance(fit, dict):
+        raise ValueError(f"{spec.path}: settings field 'shape_fit': expected an object, got {type(fit).__name__}")
+    try:
+        sk_est = (Skeleton.from_subject(shape.subject_from_fit(fit.get("base"), fit)) if fit is not None
+                  else get_body(spec.scorer, coarse=True).skeleton)
+    except ValueError as e:
+        raise ValueError(f"{spec.path}: settings field 'shape_fit': {e}") from None
     m_est = markers(est, sk_est)  # as tools.experiments.track
     sk_truth = Skeleton.from_subject(spec.truth)  # as gidrmbo generate's markers3d
     m_mir = markers(layout.mirror(truth), sk_truth)

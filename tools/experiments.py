@@ -244,10 +244,11 @@ def _fit_body(ds, frame: int, subject: str, init: str, tracker: str, model, reso
     from estimator.initialise import SelfStartingTracker
     from render.scorer import Scorer
 
+    shape_mod.fittable(subject)
     if init == "truth":
         fitted, info = shape_mod.fit_to_dataset(subject, ds, frame=frame)
         return fitted, {"base": subject, "at": "true pose", **info}
-    sil = [np.asarray(m) for m in np.asarray(ds.silhouettes[frame])]
+    sil = shape_mod.frame_silhouettes(ds, frame)
     fitted, spent = get_subject(subject), 0
     for _ in range(AUTO_FIT_ROUNDS):
         with Scorer(shape_mod.shaped_body(fitted), ds.cameras, resolution=resolution, backend=backend) as sc:

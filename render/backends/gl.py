@@ -348,6 +348,7 @@ class GlBackend(HostKinematics):
         """Seconds per stage (``STAGES``) for one chunk of Y, the device drained after each stage."""
         Y = Y[:self.max_chunk]
         m, slot, ctx = len(Y), self._slots[0], self.ctx
+        self._set_which(slot, None, m)  # against the one observation
         out = np.zeros((m, self.nv, 3), np.int64)
         t = {}
 
@@ -375,11 +376,12 @@ class GlBackend(HostKinematics):
         """masks (Nv, H, W) bool at the scoring resolution (row v = image row v)."""
         with self.ctx:
             self._set_observed(masks)
+            self._grouped = False
 
     def counts(self, Y: np.ndarray) -> np.ndarray:
         """Poses (n, 40) -> counts (n, Nv, 3) int64 in the order R, B, H."""
         with self.ctx:
-            if self.obs_area.shape[0] != 1:
+            if getattr(self, "_grouped", False):
                 raise RuntimeError("gl: counts() after counts_grouped(); call set_observed() first")
             return self._counts(np.asarray(Y))
 
@@ -399,6 +401,7 @@ class GlBackend(HostKinematics):
             return out
         with self.ctx:
             self._set_observed(observations)
+            self._grouped = True
             return self._counts(np.asarray(Y), which)
 
     def silhouettes(self, Y: np.ndarray) -> np.ndarray:

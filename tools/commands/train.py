@@ -6,7 +6,7 @@ import time
 from tools.sources import load_motion_file, parse_window
 
 
-def scene_and_seed(text: str, seed: int = 0) -> tuple[str, int]:
+def scene_and_seed(text: str, seed: int = 0, where: str = "--scene") -> tuple[str, int]:
     """'stand@6' -> ('stand', 6): a scene source with its own seed; 'stand' -> ('stand', seed)."""
     name, sep, tail = str(text).partition("@")
     if not sep:
@@ -16,26 +16,33 @@ def scene_and_seed(text: str, seed: int = 0) -> tuple[str, int]:
     except ValueError:
         value = None
     if not name or value is None or value < 0:
-        raise ValueError(f"--scene: expected NAME or NAME@SEED (a non-negative integer seed), got {text!r}")
+        raise ValueError(f"{where}: expected a motion file, or a scene NAME or NAME@SEED (a non-negative integer "
+                         f"seed), got {text!r}")
     return name, value
 
 
 def make_scene_motion(name: str, frames: int | None = None, fps: float | None = None, subject: str = "S1",
-                      seed: int = 0):
-    """A built-in scene or trial as a Motion; ``name`` may carry its own seed (``stand@6``)."""
+                      seed: int = 0, where: str = "--scene"):
+    """A built-in scene or trial as a Motion; ``name`` may carry its own seed (``stand@6``, recorded in the
+    motion's source)."""
     from scenes.presets import make_scene
 
-    name, seed = scene_and_seed(name, seed)
-    return make_scene(name, frames=frames, subject=subject, seed=seed, **({"fps": fps} if fps else {}))
+    text = name
+    name, seed = scene_and_seed(name, seed, where)
+    m = make_scene(name, frames=frames, subject=subject, seed=seed, **({"fps": fps} if fps else {}))
+    if "@" in text:
+        m.source = f"{m.source}@{seed}"
+    return m
 
 
 def resolve_motion(motion: str | None = None, scene: str | None = None, fps: float | None = None,
                    frames: int | None = None, subject: str = "S1", seed: int = 0, window: str | None = None,
-                   where: str = "--window"):
+                   where: str = "--window", scene_option: str = "--scene"):
     """The motion named on the command line (file or scene), resampled and windowed."""
     if (motion is None) == (scene is None):
         raise ValueError("give exactly one of --motion FILE or --scene NAME")
-    m = load_motion_file(motion, fps, subject) if motion else make_scene_motion(scene, frames, fps, subject, seed)
+    m = (load_motion_file(motion, fps, subject) if motion
+         else make_scene_motion(scene, frames, fps, subject, seed, where=scene_option))
     if window is not None:
         m = m.window(*parse_window(window, len(m), where))
     return m
@@ -48,7 +55,7 @@ def resolve_source(text: str, args):
     if Path(text).is_file():
         return resolve_motion(motion=text, fps=args.fps, subject=args.subject, window=args.window)
     return resolve_motion(scene=text, fps=args.fps, frames=args.frames, subject=args.subject, seed=args.seed,
-                          window=args.window)
+                          window=args.window, scene_option="--activity")
 
 
 def run(args) -> int:
