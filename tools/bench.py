@@ -244,6 +244,26 @@ def _demo_inputs(workdir, fps: float, frames: int, seed: int):
     return d, model
 
 
+def _tracking_inputs(tmp, dataset, model, frames: int, seed: int):
+    """(dataset path, dataset held in memory, GIDRM, stop frame, coarse body) for the tracker benchmarks:
+    the user's dataset and model, or the demo's built in ``tmp``."""
+    from estimator.gidrm import GIDRM
+    from scenes.body import get_body
+    from tools.dataset import open_dataset
+
+    if dataset is None:
+        dataset, built = _demo_inputs(tmp, 30.0, frames + 1, seed)
+        model = built if model is None else model
+    if model is None:
+        raise ValueError("--model: a dataset of your own needs its GIDRM model (gidrmbo train)")
+    model = GIDRM.load(model) if not isinstance(model, GIDRM) else model
+    ds = open_dataset(dataset).load()
+    stop = min(ds.n_frames, frames + 1)
+    if stop < 3:
+        raise ValueError(f"--frames: expected at least 2 tracked frames, the dataset has {ds.n_frames}")
+    return dataset, ds, model, stop, get_body(ds.subject, coarse=True)
+
+
 def bench_tracker(dataset=None, model=None, frames: int = 50, repeats: int = 3, backend: str = "cpu",
                   resolution=(160, 120), seed: int = 0, progress: bool = True) -> dict:
     """Frames per second of every tracker (:data:`TRACKER_VARIANTS`) at GIDRMBO's budget, side by side on
@@ -254,26 +274,13 @@ def bench_tracker(dataset=None, model=None, frames: int = 50, repeats: int = 3, 
 
     from tqdm.auto import tqdm
 
-    from estimator.gidrm import GIDRM
     from estimator.initialise import SelfStartingTracker
     from estimator.trackers import make_tracker
     from render.scorer import Scorer
-    from scenes.body import get_body
-    from tools.dataset import open_dataset
     from tools.experiments import track
 
     with tempfile.TemporaryDirectory(prefix="gidrmbo-bench-") as tmp:
-        if dataset is None:
-            dataset, built = _demo_inputs(tmp, 30.0, frames + 1, seed)
-            model = built if model is None else model
-        if model is None:
-            raise ValueError("--model: a dataset of your own needs its GIDRM model (gidrmbo train)")
-        model = GIDRM.load(model) if not isinstance(model, GIDRM) else model
-        ds = open_dataset(dataset).load()
-        stop = min(ds.n_frames, frames + 1)
-        if stop < 3:
-            raise ValueError(f"--frames: expected at least 2 tracked frames, the dataset has {ds.n_frames}")
-        body = get_body(ds.subject, coarse=True)
+        dataset, ds, model, stop, body = _tracking_inputs(tmp, dataset, model, frames, seed)
         best = {label: 0.0 for label, _, _ in TRACKER_VARIANTS}
         facts: dict = {}
         with Scorer(body, ds.cameras, resolution=resolution, backend=backend) as scorer:
@@ -326,28 +333,15 @@ def bench_side_by_side(dataset=None, model=None, frames: int = 20, members=(4, 1
 
     from tqdm.auto import tqdm
 
-    from estimator.gidrm import GIDRM
     from estimator.initialise import SelfStartingTracker
     from estimator.trackers import GIDRMBOTracker
     from render.batching import run_side_by_side
     from render.scorer import Scorer
-    from scenes.body import get_body
-    from tools.dataset import open_dataset
     from tools.experiments import track
 
     rows = []
     with tempfile.TemporaryDirectory(prefix="gidrmbo-bench-") as tmp:
-        if dataset is None:
-            dataset, built = _demo_inputs(tmp, 30.0, frames + 1, 0)
-            model = built if model is None else model
-        if model is None:
-            raise ValueError("--model: a dataset of your own needs its GIDRM model (gidrmbo train)")
-        model = GIDRM.load(model) if not isinstance(model, GIDRM) else model
-        ds = open_dataset(dataset).load()
-        stop = min(ds.n_frames, frames + 1)
-        if stop < 3:
-            raise ValueError(f"--frames: expected at least 2 tracked frames, the dataset has {ds.n_frames}")
-        body = get_body(ds.subject, coarse=True)
+        dataset, ds, model, stop, body = _tracking_inputs(tmp, dataset, model, frames, 0)
 
         def job(seed):
             return lambda sc: track(ds, SelfStartingTracker(GIDRMBOTracker(model, sc, seed=seed, fps=ds.fps),
