@@ -80,7 +80,7 @@ class _Slot:
 
         self.poses = ctx.buffer(reserve=chunk * dim * 4)
         self.which = ctx.buffer(bytes(chunk * 4))  # observation set per hypothesis (int32), zeros
-        self.which_sets = None  # what `which` holds now (None: all zeros not yet written)
+        self.which_dirty = False  # True while `which` holds a grouped call's sets (else all zeros)
         self.bones = ctx.texture((3 * n_joints, chunk), 4, dtype="f4")
         self.bones.filter = (moderngl.NEAREST, moderngl.NEAREST)
         self.counts = ctx.buffer(reserve=layers * 8)
@@ -276,12 +276,12 @@ class GlBackend(HostKinematics):
     def _set_which(self, slot: _Slot, which: np.ndarray | None, m: int) -> None:
         """The chunk's observation set per hypothesis into the slot (zeros: the one observation)."""
         if which is None:
-            if slot.which_sets is not None:
+            if slot.which_dirty:
                 slot.which.write(bytes(slot.which.size))
-                slot.which_sets = None
+                slot.which_dirty = False
             return
         slot.which.write(np.ascontiguousarray(which, np.int32).tobytes())
-        slot.which_sets = True
+        slot.which_dirty = True
 
     def _prepare(self, Y: np.ndarray) -> np.ndarray:
         """What goes up for a chunk: the poses themselves (device FK) or their bone matrices (host)."""
