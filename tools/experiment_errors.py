@@ -62,7 +62,7 @@ class Settings:
     out: str
     trials: tuple = TRIALS
     bodies: tuple = BODIES
-    scorer_body: str = "both"
+    scorer_body: str = "all"  # S1, the truth's own body and S1 fitted to the first frame
     trackers: tuple | None = None  # None: every available tracker (the cv variants where present)
     seeds: tuple = (0, 1, 2)
     frames: int = 50

@@ -147,8 +147,8 @@ def register(sub) -> None:
                     "under --out: a rerun resumes and skips what exists.")
     e.add_argument("--bodies", help="comma-separated truth bodies (default S1,S2,S3,MH)")
     e.add_argument("--scorer-body", choices=["s1", "matching", "both", "fitted", "all"], default=None,
-                   help="score with S1, with the truth body, both (default), S1 fitted to each dataset's first frame "
-                        "(bone lengths and girth, estimator.shape: rows 'S1-fitted'), or all three")
+                   help="score with S1, with the truth body, both, S1 fitted to each dataset's first frame "
+                        "(bone lengths and girth, estimator.shape: rows 'S1-fitted'), or all three (default)")
     e.add_argument("--budgets", help="evaluations per frame of the budget sweep on walk-1 S1 "
                                      "(default 50,100,200,500,1000,2000; 'none' to skip)")
     e.add_argument("--budget-seeds", help="seeds of the budget sweep (default: --seeds)")
