@@ -121,6 +121,13 @@ class GIDRMBOTracker(_Tracker):
     Measured with re-starts on: the legs right way round on the ambiguous frames of walk-1..3 (8 seeds)
     94.3 -> 97.5 %; walk-1..3 and jog-1..2 (12 seeds) 33.4 -> 33.2 mm and 84.2 -> 86.4 mm (seed noise).
 
+    ``style_frames`` (default 0: off): after that many tracked frames, fit the subject's *style*, a constant
+    offset of the joints in :data:`STYLE_DOFS` (torso lean, shoulders, elbows) added to every pose the
+    manifold gives from then on: a cyclic coordinate search (steps 0.08 rad halving to 0.02) that maximises
+    the mean F of those frames' estimates plus the offset, each against its own silhouettes. It costs
+    500-1,000 evaluations once, counted in ``evaluations``. Measured on jog-1..2 (truth S1, 3 seeds, a model
+    of another subject's jog): 84.5 -> 62.8 mm at 6 frames; walk-1..3: 33.8 -> 35.0 mm.
+
     ``keep_previous=False`` drops eq. 22 from both manifold searches: each returns the manifold's own best
     point even when the previous estimate scores higher (how :mod:`estimator.activities` asks how well a
     manifold explains a frame); it also saves one evaluation per search.
@@ -129,9 +136,12 @@ class GIDRMBOTracker(_Tracker):
     def __init__(self, model, scorer, params: MBOParams = MBOParams(), h_bar: int = 8,
                  sigma_fine: np.ndarray | None = None, seed: int = 0, fps: float | None = None,
                  h_root: int = 8, sigma_root: np.ndarray | None = None, anchor: str = "data",
-                 keep_previous: bool = True, swap_check: bool = True):
+                 keep_previous: bool = True, swap_check: bool = True, style_frames: int = 0):
         super().__init__(scorer, seed)
         self.swap_check = bool(swap_check)
+        self.style_frames = int(style_frames)
+        if self.style_frames < 0:
+            raise ValueError(f"style_frames: expected a number of frames >= 0, got {style_frames}")
         self.keep_previous = bool(keep_previous)  # False: no eq. 22 (a probe of the manifold's own best fit)
         if anchor not in ("data", "latent"):
             raise ValueError(f"anchor: expected 'data' or 'latent', got {anchor!r}")
@@ -171,6 +181,8 @@ class GIDRMBOTracker(_Tracker):
 
     def init(self, y0) -> None:
         super().init(y0)
+        if not getattr(self, "_resuming", False):  # a new track: no style yet (a re-start keeps it)
+            self.style_, self.style_record_, self._style_frames = None, None, []
         if self._relative:
             pose, root = self.model.pose_, self.model.root_
             if self.anchor == "data":
@@ -187,7 +199,11 @@ class GIDRMBOTracker(_Tracker):
         stream: as :meth:`init`, or, given the estimate before it ``y_before``, with the root search centred
         on the latent of the step ``y_before -> y``."""
         evaluations, history, rng = self.evaluations, self.history_, self.rng_
-        self.init(y)
+        self._resuming = True
+        try:
+            self.init(y)
+        finally:
+            self._resuming = False
         self.evaluations, self.history_, self.rng_ = evaluations, history, rng
         if y_before is not None:
             self.y_prev_ = layout.validate_poses(y_before, where="resume: y_before")[0].copy()
@@ -231,12 +247,16 @@ class GIDRMBOTracker(_Tracker):
                 Yfull[:, sl] = Ys
                 return self._score(Yfull)
 
-            f, x_prev, i_star = sub.inverse_transform, None, None
+            f, g, x_prev, i_star = sub.inverse_transform, sub.transform, None, None
+            style = self.style_ if sub.name == "pose" else None
+            if style is not None:  # the manifold's poses plus the subject's style (and back)
+                f = lambda X, f0=sub.inverse_transform, d=style: f0(X) + d
+                g = lambda Y, g0=sub.transform, d=style: g0(np.asarray(Y) - d)
             if sub.relative:
                 f, x_prev = self._root_step(self.y_[sl]), self.x_step_
             if self.anchor == "data":
-                i_star = sub.nearest_frame(self.m_step_ if sub.relative else y[sl])
-            y[sl], F_y, _ = mbo_search(objective, f, sub.transform, sub.X_, y[sl],
+                i_star = sub.nearest_frame(self.m_step_ if sub.relative else (y[sl] if style is None else y[sl] - style))
+            y[sl], F_y, _ = mbo_search(objective, f, g, sub.X_, y[sl],
                                        self.params, self.rng_, F_prev=F_y if self.keep_previous else -np.inf,
                                        lengths=sub.lengths_,
                                        cyclic=sub.gpdm_.cyclic, x_prev=x_prev, i_star=i_star)
@@ -248,7 +268,54 @@ class GIDRMBOTracker(_Tracker):
             self._observe_step(self.y_[layout.ROOT], y[layout.ROOT])
         self.y_ = y
         self.history_.append({"F": float(F_y), "evaluations": self.evaluations})
+        if self.style_frames and self.style_ is None:
+            self._style_frames.append((self._observation, y.copy()))
+            if len(self._style_frames) >= self.style_frames:
+                y = self._fit_style()
         return y.copy()
+
+    def step(self, observation) -> np.ndarray:
+        self._observation = list(observation)
+        return super().step(observation)
+
+    def _fit_style(self) -> np.ndarray:
+        """Fit the style offset to the frames kept so far (see the class docstring); the current estimate
+        takes it on. Returns the estimate."""
+        frames, pose = self._style_frames, self.model.pose_
+        dofs = [layout.index(n) for n in STYLE_DOFS]
+
+        def mean_F(delta):
+            tot = 0.0
+            for obs, y in frames:
+                self.scorer.observe(obs)
+                tot += float(self._score((y + delta)[None])[0]) if self.scorer.valid.any() else 0.0
+            return tot / len(frames)
+
+        before = self.evaluations
+        delta = np.zeros(layout.STATE_DIM)
+        F0 = best = mean_F(delta)
+        step = STYLE_STEP
+        while step >= STYLE_MIN_STEP:
+            improved = False
+            for i in dofs:
+                for sign in (1.0, -1.0):
+                    trial = delta.copy()
+                    trial[i] += sign * step
+                    F = mean_F(trial)
+                    if F > best + 1e-9:
+                        delta, best, improved = trial, F, True
+                        break
+            if not improved:
+                step /= 2
+        self.scorer.observe(self._observation)  # the current frame again
+        self.style_ = delta[pose.slice].copy()
+        self.y_ = layout.clip_to_limits(self.y_ + delta)
+        self.style_record_ = {"frame_count": len(frames), "F_before": F0, "F_after": best,
+                              "evaluations": int(self.evaluations - before),
+                              "offset_deg": {n: float(np.degrees(delta[layout.index(n)])) for n in STYLE_DOFS}}
+        self.history_[-1]["style"] = self.style_record_
+        self._style_frames = []
+        return self.y_.copy()
 
 
 class ParticleFilter(_Tracker):
@@ -300,6 +367,11 @@ class ParticleFilter(_Tracker):
         return y.copy()
 
 
+# the style offset's joints (GIDRMBOTracker style_frames) and its coordinate search's steps (rad)
+STYLE_DOFS = ("torso.flexion", "l_shoulder.abduction", "r_shoulder.abduction", "l_shoulder.flexion",
+              "r_shoulder.flexion", "l_elbow.flexion", "r_elbow.flexion")
+STYLE_STEP, STYLE_MIN_STEP = 0.08, 0.02
+STYLE_FRAMES = 6  # the frames `--fit-style` fits the style to
 MOTION_MODELS = ("rw", "cv")
 ROOT_Z_SIGMA = 10.0  # mm: the root-only correction's height step (see scenes.rootmotion)
 
@@ -608,7 +680,8 @@ def make_tracker(name: str, scorer, model=None, budget: int | None = None, seed:
     if kind.cls is GIDRMBOTracker:
         if model is None:
             raise ValueError("--model: the gidrmbo tracker needs a trained GIDRM model (gidrmbo train)")
-        tk = {k: opts.pop(k) for k in ("h_bar", "sigma_fine", "h_root", "sigma_root", "anchor", "swap_check")
+        tk = {k: opts.pop(k) for k in ("h_bar", "sigma_fine", "h_root", "sigma_root", "anchor", "swap_check",
+                                       "style_frames")
               if k in opts}
         if hasattr(model, "make_tracker"):  # an ActivityModel: GIDRMBO on each manifold, switching by score
             return model.make_tracker(scorer, seed=seed, fps=fps, params=MBOParams(**opts), **tk)

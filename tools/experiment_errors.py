@@ -80,6 +80,7 @@ class Settings:
     rerun_stale: bool = False  # recompute runs and models that other code made (see code_fingerprint)
     restart: bool = True  # GIDRMBO starts again by itself when it loses the body (False: the paper's algorithm)
     side_by_side: int | None = None  # runs tracked together on one scorer (None: side_by_side_default)
+    style_frames: int = 0  # GIDRMBO fits the subject's style after this many frames (0: off; --fit-style)
 
     @classmethod
     def quick_settings(cls, out, **kw) -> "Settings":
@@ -452,6 +453,7 @@ class RunSpec:
     data_sha256: str | None = None  # of the dataset's poses
     restart: bool | None = None  # GIDRMBO: starts again by itself when it loses the body (None: baselines)
     swap_check: bool | None = None  # GIDRMBO: one fine-tuning sample is the left/right swap (None: baselines)
+    style_frames: int | None = None  # GIDRMBO: frames after which the style offset is fitted (None/0: off)
 
     def key(self) -> dict:
         """The run's identity: a run directory whose settings.key equals this is not recomputed."""
@@ -460,14 +462,16 @@ class RunSpec:
                 "dataset": Path(self.dataset).name, "resolution": list(self.resolution), "backend": self.backend,
                 "model_sha256": self.model_sha256, "mbo": self.mbo, "fine": self.fine, "cv_impl": self.cv_impl,
                 "data_sha256": self.data_sha256, **({} if self.restart is None else {"restart": bool(self.restart)}),
-                **({} if self.swap_check is None else {"swap_check": bool(self.swap_check)})}
+                **({} if self.swap_check is None else {"swap_check": bool(self.swap_check)}),
+                **({"style_frames": int(self.style_frames)} if self.style_frames else {})}
 
 
 def run_name(tracker: str, budget: int, seed: int, mbo: dict | None = None, fine: dict | None = None,
-             restart: bool | None = None, swap_check: bool | None = None) -> str:
+             restart: bool | None = None, swap_check: bool | None = None, style_frames: int | None = None) -> str:
     p = "" if mbo is None else f"_ls{mbo['n_ls']}-lns{mbo['n_lns']}-r{mbo['rounds']}" + "".join(
         f"-{k.replace('_', '')}{v}" for k, v in (fine or {}).items())
-    return f"{tracker}_b{budget}{p}{'_swap' if swap_check else ''}{'_restart' if restart else ''}_s{seed}"
+    style = f"_style{int(style_frames)}" if style_frames else ""
+    return f"{tracker}_b{budget}{p}{'_swap' if swap_check else ''}{style}{'_restart' if restart else ''}_s{seed}"
 
 
 def is_done(spec: RunSpec, stale_ok: bool = True) -> bool:
@@ -557,7 +561,7 @@ def make_run_tracker(spec: RunSpec, scorer, model, fps: float | None = None):
     if spec.tracker == "gidrmbo":
         params = MBOParams(**spec.mbo) if spec.mbo is not None else MBOParams()
         trk = GIDRMBOTracker(model, scorer, params=params, seed=spec.seed, fps=fps, **(spec.fine or {}),
-                             swap_check=bool(spec.swap_check))
+                             swap_check=bool(spec.swap_check), style_frames=int(spec.style_frames or 0))
         if trk.evaluations_per_frame != spec.budget:
             raise RuntimeError(f"gidrmbo: {trk.evaluations_per_frame} evaluations per frame, planned {spec.budget}")
         if spec.restart:
@@ -622,7 +626,8 @@ def _track_spec(spec: RunSpec, scorer, ds) -> tuple[dict, dict]:
                 "frames": [0, int(ds.n_frames)], "resolution": list(spec.resolution),
                 "backend": scorer.backend_name, "scorer_body": body.name, "truth_body": spec.truth,
                 "trial": spec.trial, "seed": int(spec.seed), "budget": int(spec.budget), "kind": spec.kind,
-                "mbo": spec.mbo, "fine": spec.fine, "restart": spec.restart, "code": spec.code,
+                "mbo": spec.mbo, "fine": spec.fine, "restart": spec.restart, "style_frames": spec.style_frames,
+                "code": spec.code,
                 "key": _jsonable(spec.key())}
     if fit is not None:
         settings["shape_fit"] = _jsonable(fit)
@@ -658,20 +663,22 @@ def equal_budget(tracker: str) -> dict:
 
 def make_spec(out, kind: str, trial: str, truth: str, scorer: str, tracker: str, seed: int, budget: int,
               dataset: tuple, models: dict, resolution, backend: str, code: str, mbo: dict | None = None,
-              fine: dict | None = None, restart: bool = True) -> RunSpec:
+              fine: dict | None = None, restart: bool = True, style_frames: int = 0) -> RunSpec:
     """The RunSpec of one run on ``dataset`` = (path, sha256 of its poses), in
     ``out/runs/{dataset}/{scorer}-{w}x{h}-{backend}/{run_name}``; ``models[kind]`` = (path, sha256).
     ``restart``: GIDRMBO starts again by itself when it loses the body (ignored for the baselines)."""
     ds, dsha = dataset
     restart = bool(restart) if tracker == "gidrmbo" else None
     swap_check = _tracker_default("swap_check") if tracker == "gidrmbo" else None
+    style_frames = int(style_frames) if tracker == "gidrmbo" and style_frames else None
     mpath, msha = models[model_kind(trial)] if tracker == "gidrmbo" else (None, None)
     res = tuple(int(v) for v in resolution)
     path = Path(out) / "runs" / Path(ds).name / f"{scorer}-{res[0]}x{res[1]}-{backend}" / run_name(
-        tracker, budget, seed, mbo, fine, restart, swap_check)
+        tracker, budget, seed, mbo, fine, restart, swap_check, style_frames)
     cv_impl = "make_tracker" if tracker.endswith("-cv") else None
     return RunSpec(kind, trial, truth, scorer, tracker, int(seed), int(budget), str(ds), str(path), res, backend,
-                   None if mpath is None else str(mpath), msha, mbo, fine, code, cv_impl, dsha, restart, swap_check)
+                   None if mpath is None else str(mpath), msha, mbo, fine, code, cv_impl, dsha, restart, swap_check,
+                   style_frames)
 
 
 def plan(s: Settings, datasets: dict, models: dict, bodies: list[str], code: str | None = None) -> list[RunSpec]:
@@ -685,7 +692,7 @@ def plan(s: Settings, datasets: dict, models: dict, bodies: list[str], code: str
 
     def add(kind, trial, truth, scorer, tracker, seed, budget, mbo=None, fine=None):
         spec = make_spec(s.out, kind, trial, truth, scorer, tracker, seed, budget, datasets[(trial, truth)], models,
-                         s.resolution, s.backend, code, mbo, fine, s.restart)
+                         s.resolution, s.backend, code, mbo, fine, s.restart, s.style_frames)
         specs.setdefault(spec.path, spec)
 
     for trial in s.trials:

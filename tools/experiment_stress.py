@@ -258,7 +258,7 @@ def run_stress(s: StressSettings, log=None) -> dict:
                     ds = data[(trial, cond.name, seed if cond.seeded else 0)]
                     sp = xe.make_spec(out, cond.name, trial, "S1", "S1", tracker, seed, dataset=ds, models=models,
                                       resolution=s.resolution, backend=s.backend, code=code,
-                                      restart=s.restart, **xe.equal_budget(tracker))
+                                      restart=s.restart, style_frames=s.style_frames, **xe.equal_budget(tracker))
                     specs[(trial, cond.name, tracker, seed)] = sp
     stats = xe.execute(list(specs.values()), s.workers, s.progress, stale_ok=not s.rerun_stale,
                        desc=f"experiment {s.experiment}", side_by_side=s.side_by_side)

@@ -212,7 +212,8 @@ def read_run(path) -> dict:
 def run_estimation(dataset_dir, out, tracker: str = "gidrmbo", model_path=None, frames: str | None = None,
                    resolution=(160, 120), backend: str = "auto", subject: str | None = None, coarse: bool = True,
                    budget: int | None = None, seed: int = 0, progress: bool = True, paper_search: bool = False,
-                   init: str = "truth", restart: bool | None = None, fit_shape: bool = False) -> Path:
+                   init: str = "truth", restart: bool | None = None, fit_shape: bool = False,
+                   style_frames: int = 0) -> Path:
     """Library entry of `gidrmbo estimate`: track a dataset, write a run directory, return its path.
 
     The scorer's body is ``subject`` (default: the dataset's subject), coarse by default. ``paper_search``
@@ -221,7 +222,8 @@ def run_estimation(dataset_dir, out, tracker: str = "gidrmbo", model_path=None, 
     lets it start again by itself when it loses the body (:mod:`estimator.initialise`; default: on for
     GIDRMBO, except for the paper's setting, ``paper_search`` with ``init='truth'``). Measured on
     walk-1..3 (truth S1, 12 seeds, 50 frames): 36.2 -> 33.4 mm mean, worst frame 172 -> 120 mm, at 152-159
-    instead of 149 evaluations per frame. ``fit_shape`` fits the scorer body's bone lengths and girth to the
+    instead of 149 evaluations per frame. ``style_frames`` > 0: GIDRMBO fits the subject's style after that
+    many frames (:class:`estimator.trackers.GIDRMBOTracker`). ``fit_shape`` fits the scorer body's bone lengths and girth to the
     first frame before tracking (:mod:`estimator.shape`): at the true pose, or with ``init='auto'`` at the pose
     the start search finds (measured on walk-1..3, truth MH scored from S1, 3 seeds, mean after frame 10:
     91.7 -> 55.6 mm; with truth S1 it costs: 35.2 -> 42.8 mm, so use it for a person built unlike ``subject``).
@@ -230,7 +232,7 @@ def run_estimation(dataset_dir, out, tracker: str = "gidrmbo", model_path=None, 
     with atomic.DirLock(out):  # held from the first check to the last file: a second writer is refused
         check_run_replaceable(out)  # before any work, not after
         return _estimate(dataset_dir, out, tracker, model_path, frames, resolution, backend, subject, coarse,
-                         budget, seed, progress, paper_search, init, restart, fit_shape)
+                         budget, seed, progress, paper_search, init, restart, fit_shape, style_frames)
 
 
 AUTO_FIT_ROUNDS = 2  # --fit-shape --init auto: start from the silhouettes, fit the body there, twice
@@ -262,7 +264,7 @@ def _fit_body(ds, frame: int, subject: str, init: str, tracker: str, model, reso
 
 
 def _estimate(dataset_dir, out, tracker, model_path, frames, resolution, backend, subject, coarse, budget, seed,
-              progress, paper_search, init, restart, fit_shape=False) -> Path:
+              progress, paper_search, init, restart, fit_shape=False, style_frames=0) -> Path:
     from render.scorer import Scorer
 
     if init not in INIT_MODES:
@@ -287,6 +289,10 @@ def _estimate(dataset_dir, out, tracker, model_path, frames, resolution, backend
         if budget is None and tracker != "gidrmbo":
             budget = make_tracker("gidrmbo", scorer, model).evaluations_per_frame if model else DEFAULT_BUDGET
         opts = dict(PAPER_SEARCH) if paper_search and tracker == "gidrmbo" else {}
+        if style_frames:
+            if tracker != "gidrmbo" or isinstance(model, ActivityModel):
+                raise ValueError("--fit-style: needs --tracker gidrmbo with a single-activity model")
+            opts["style_frames"] = int(style_frames)
         trk = make_tracker(tracker, scorer, model, budget=budget, seed=seed, fps=ds.fps, **opts)
         if init == "auto" or restart:
             from estimator.initialise import SelfStartingTracker
@@ -306,4 +312,8 @@ def _estimate(dataset_dir, out, tracker, model_path, frames, resolution, backend
                 "init": init, "restart": restart}
     if fit is not None:
         settings["shape_fit"] = fit
+    if style_frames:
+        inner = getattr(trk, "inner", trk)
+        settings["style_frames"] = int(style_frames)
+        settings["style_fit"] = getattr(inner, "style_record_", None)
     return _write_run(out, result, settings)

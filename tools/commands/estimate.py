@@ -1,6 +1,7 @@
 """`gidrmbo estimate`: run a tracker on a dataset against its rendered truth."""
 from __future__ import annotations
 
+from estimator.trackers import STYLE_FRAMES
 from render.backends import CHOICES as BACKEND_CHOICES
 
 
@@ -12,7 +13,7 @@ def estimate(args) -> int:
                          resolution=parse_resolution(args.resolution), backend=args.backend, subject=args.subject,
                          coarse=not args.full_body, budget=args.budget, seed=args.seed, progress=not args.quiet,
                          paper_search=args.paper_search, init=args.init, restart=args.restart,
-                         fit_shape=args.fit_shape)
+                         fit_shape=args.fit_shape, style_frames=STYLE_FRAMES if args.fit_style else 0)
     r = read_run(out)
     s = r["summary"]
     if "starts" in r:
@@ -45,6 +46,10 @@ def register(sub) -> None:
                    help="scorer backend (auto: the fastest measured on this machine, cached)")
     p.add_argument("--subject", help="body the scorer uses (default: the dataset's subject)")
     p.add_argument("--full-body", action="store_true", help="score with the full mesh instead of the coarse one")
+    p.add_argument("--fit-style", action="store_true",
+                   help=f"GIDRMBO fits the subject's style (a constant offset of torso lean, shoulders and elbows) "
+                        f"after {STYLE_FRAMES} frames: for a motion trained on another person's takes (measured on "
+                        f"the real jogs: 84.5 -> 62.8 mm; walks 33.8 -> 35.0)")
     p.add_argument("--fit-shape", action="store_true",
                    help="fit the scorer body's bone lengths and girth to the first frame before tracking, at its "
                         "true pose (or, with --init auto, at the pose found from the silhouettes): for a person "

@@ -13,6 +13,7 @@ import dataclasses
 import json
 import sys
 
+from estimator.trackers import STYLE_FRAMES
 from render.backends import CHOICES as BACKEND_CHOICES
 
 
@@ -45,7 +46,8 @@ def _common(args, trackers) -> dict:
     if args.side_by_side is not None and args.side_by_side < 1:
         raise ValueError(f"--side-by-side: expected a positive number of runs, got {args.side_by_side}")
     kw.update(backend=args.backend, workers=args.workers, progress=not args.quiet, rerun_stale=args.rerun_stale,
-              restart=args.restart, side_by_side=args.side_by_side)
+              restart=args.restart, side_by_side=args.side_by_side,
+              style_frames=STYLE_FRAMES if args.fit_style else 0)
     return kw
 
 
@@ -214,6 +216,9 @@ def _common_options(e, quick: str, trackers: str, trials: str, frames: str, data
                    help="scorer backend (auto: the fastest measured on this machine, cached)")
     e.add_argument("--workers", type=int, default=1,
                    help="run the independent runs on N local Dask worker processes (default 1: in this process)")
+    e.add_argument("--fit-style", action="store_true",
+                   help="GIDRMBO fits the subject's style (a constant offset of torso lean, shoulders and elbows) "
+                        f"after {STYLE_FRAMES} frames, its cost in its evaluations (default off)")
     e.add_argument("--side-by-side", type=int, metavar="N",
                    help="with one worker, track up to N runs of a dataset together on one scorer, their hypotheses "
                         "counted in one call (same numbers; default 16 with the gl backend, where a GPU wants large "
