@@ -5,7 +5,8 @@ best silhouette fit is a wrong pose: the arms bend to make up for their length, 
 and the marker error grows (walk-1..3 with the MakeHuman body MH scored with S1: 88 mm; with S1's capsule
 body given MH's bone lengths: 54 mm). :func:`fit_shape` scales groups of the base subject's dimensions
 (:data:`GROUPS`) so that the body, posed as the first frame's known pose, covers that frame's silhouettes
-best (eq. 1's F, higher is better): a cyclic coordinate search with halving steps, within
+best (eq. 1's F, higher is better): a cyclic coordinate search with halving steps
+(:func:`estimator.local_search.coordinate_ascent`), within
 ``[1 - bound, 1 + bound]`` per group. The fit depends only on the silhouettes, the pose and the base body
 (no random numbers). Its result is a :class:`scenes.skeleton.Subject`; :func:`shaped_body` builds its
 coarse scoring body. Every tracker then scores, and its markers are read, with that body.
@@ -16,6 +17,7 @@ import dataclasses
 
 import numpy as np
 
+from estimator.local_search import coordinate_ascent
 from scenes import layout
 from scenes.skeleton import Subject
 
@@ -80,21 +82,10 @@ def fit_shape(base: Subject, cameras, silhouettes, pose, resolution=(320, 240), 
                 cache[key] = float(sc.score(pose)[0])
         return cache[key]
 
-    scales = {g: 1.0 for g in groups}
-    F0 = best = score(scales)
-    while step >= min_step and len(cache) < max_evaluations:
-        improved = False
-        for g in groups:
-            for sign in (1.0, -1.0):
-                trial = {**scales, g: float(np.clip(scales[g] + sign * step, 1 - bound, 1 + bound))}
-                if trial[g] == scales[g]:
-                    continue
-                F = score(trial)
-                if F > best + 1e-9:
-                    scales, best, improved = trial, F, True
-                    break
-        if not improved:
-            step /= 2
+    x, best, F0 = coordinate_ascent(lambda v: score(dict(zip(groups, (float(a) for a in v)))), np.ones(len(groups)),
+                                    step, min_step, bounds=(1 - bound, 1 + bound),
+                                    stop=lambda: len(cache) >= max_evaluations)
+    scales = dict(zip(groups, (float(a) for a in x)))
     return shaped_subject(base, scales), {"scales": scales, "F_base": F0, "F": best, "evaluations": len(cache)}
 
 

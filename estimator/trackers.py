@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from estimator import resampling
+from estimator.local_search import coordinate_ascent
 from scenes import rootmotion
 from estimator.mbo import MBOParams, mbo_search
 from scenes import layout
@@ -291,22 +292,15 @@ class GIDRMBOTracker(_Tracker):
                 tot += float(self._score((y + delta)[None])[0]) if self.scorer.valid.any() else 0.0
             return tot / len(frames)
 
+        def with_offset(v):
+            d = np.zeros(layout.STATE_DIM)
+            d[dofs] = v
+            return d
+
         before = self.evaluations
-        delta = np.zeros(layout.STATE_DIM)
-        F0 = best = mean_F(delta)
-        step = STYLE_STEP
-        while step >= STYLE_MIN_STEP:
-            improved = False
-            for i in dofs:
-                for sign in (1.0, -1.0):
-                    trial = delta.copy()
-                    trial[i] += sign * step
-                    F = mean_F(trial)
-                    if F > best + 1e-9:
-                        delta, best, improved = trial, F, True
-                        break
-            if not improved:
-                step /= 2
+        x, best, F0 = coordinate_ascent(lambda v: mean_F(with_offset(v)), np.zeros(len(dofs)), STYLE_STEP,
+                                        STYLE_MIN_STEP)
+        delta = with_offset(x)
         self.scorer.observe(self._observation)  # the current frame again
         self.style_ = delta[pose.slice].copy()
         self.y_ = layout.clip_to_limits(self.y_ + delta)
