@@ -122,12 +122,15 @@ class GIDRMBOTracker(_Tracker):
     Measured with re-starts on: the legs right way round on the ambiguous frames of walk-1..3 (8 seeds)
     94.3 -> 97.5 %; walk-1..3 and jog-1..2 (12 seeds) 33.4 -> 33.2 mm and 84.2 -> 86.4 mm (seed noise).
 
-    ``style_frames`` (default 0: off): after that many tracked frames, fit the subject's *style*, a constant
-    offset of the joints in :data:`STYLE_DOFS` (torso lean, shoulders, elbows) added to every pose the
-    manifold gives from then on: a cyclic coordinate search (steps 0.08 rad halving to 0.02) that maximises
-    the mean F of those frames' estimates plus the offset, each against its own silhouettes. It costs
-    500-1,000 evaluations once, counted in ``evaluations``. Measured on jog-1..2 (truth S1, 3 seeds, a model
-    of another subject's jog): 84.5 -> 62.8 mm at 6 frames; walk-1..3: 33.8 -> 35.0 mm.
+    ``style_frames`` (default 0 here: off; the CLI and experiments use :data:`STYLE_FRAMES`): after that many
+    tracked frames that every camera sees, fit the subject's *style*, a constant offset of the joints in
+    :data:`STYLE_DOFS` (torso lean, shoulders, elbows) added to every pose the manifold gives from then on: a
+    cyclic coordinate search (steps 0.08 rad halving to 0.02) that maximises the mean F of those frames'
+    estimates plus the offset, each against its own silhouettes. Frames with a view missing are left out
+    (from near-monocular frames the offset made the legs swap: Experiment B 99 -> 91 %). It costs 500-1,100
+    evaluations once, counted in ``evaluations``. Measured on jog-1..2 (truth S1, 10 seeds, a model of
+    another subject's jog): 85.8 -> 64.9 mm at 10 frames (68.3 at 6); walk-1..3 with a model of the same
+    actor's other takes (6 seeds): 34.5 -> 37.4 mm.
 
     ``keep_previous=False`` drops eq. 22 from both manifold searches: each returns the manifold's own best
     point even when the previous estimate scores higher (how :mod:`estimator.activities` asks how well a
@@ -269,7 +272,7 @@ class GIDRMBOTracker(_Tracker):
             self._observe_step(self.y_[layout.ROOT], y[layout.ROOT])
         self.y_ = y
         self.history_.append({"F": float(F_y), "evaluations": self.evaluations})
-        if self.style_frames and self.style_ is None:
+        if self.style_frames and self.style_ is None and self.scorer.valid.all():  # frames every camera sees
             self._style_frames.append((self._observation, y.copy()))
             if len(self._style_frames) >= self.style_frames:
                 y = self._fit_style()
@@ -365,7 +368,7 @@ class ParticleFilter(_Tracker):
 STYLE_DOFS = ("torso.flexion", "l_shoulder.abduction", "r_shoulder.abduction", "l_shoulder.flexion",
               "r_shoulder.flexion", "l_elbow.flexion", "r_elbow.flexion")
 STYLE_STEP, STYLE_MIN_STEP = 0.08, 0.02
-STYLE_FRAMES = 6  # the frames `--fit-style` fits the style to
+STYLE_FRAMES = 10  # the frames the style is fitted to (estimate / experiment default; 6 gave 68.3 mm on the jogs)
 MOTION_MODELS = ("rw", "cv")
 ROOT_Z_SIGMA = 10.0  # mm: the root-only correction's height step (see scenes.rootmotion)
 

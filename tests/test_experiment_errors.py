@@ -92,7 +92,10 @@ def test_quick_run_writes_consistent_outputs_and_resumes(tmp_path, capsys):
     for r in rows:
         assert r["truth_body"] == r["scorer_body"] == "S1"
         assert r["frames_total"] == 10 and r["seeds"] == [0]
-        assert r["evaluations_per_frame"] == B  # equal budget
+        if r["tracker"] == "gidrmbo":  # its budget per frame, plus the style fit (at frame 10) counted in
+            assert r["evaluations_per_frame"] > B
+        else:
+            assert r["evaluations_per_frame"] == B  # equal budget
         for k in ("mean_mm", "std_mm", "max_mm", "mirror_mean_mm"):
             assert np.isfinite(r[k]) and r[k] >= 0, (k, r)
         assert 0 < r["mean_mm"] <= r["max_mm"]
@@ -114,8 +117,9 @@ def test_quick_run_writes_consistent_outputs_and_resumes(tmp_path, capsys):
     # the budget sweep: every tracker at 50 and 100 (and the equal budget) on walk-1 S1, measured exactly
     br = res["budget_rows"]
     assert {(r["tracker"], r["budget"]) for r in br} >= {(k, b) for k in trackers for b in (50, 100)}
-    for r in br:
-        assert r["evaluations_per_frame"] == r["budget"]
+    for r in br:  # GIDRMBO: plus its style fit, counted in its evaluations
+        assert r["evaluations_per_frame"] > r["budget"] if r["tracker"] == "gidrmbo" else \
+            r["evaluations_per_frame"] == r["budget"]
     table = (out / "table.md").read_text()
     for k in trackers:
         assert f"| {k} |" in table

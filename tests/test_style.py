@@ -1,9 +1,12 @@
 """GIDRMBO's style fit (GIDRMBOTracker style_frames): a constant offset of torso lean, shoulders and elbows
 fitted to the first frames' silhouettes, for a person who jogs otherwise than the training take's."""
+import shutil
+
 import numpy as np
 import pytest
 
 from scenes.assets import shared_data_dir
+from estimator.trackers import STYLE_FRAMES
 from tools.cli import main
 
 SHARED = shared_data_dir()
@@ -59,10 +62,21 @@ def test_the_style_fit_brings_another_persons_jog_closer(workdir):
 def test_estimate_fit_style_records_the_style(workdir, capsys):
     from tools.experiments import read_run
 
-    assert main(["estimate", str(workdir / "ds"), "--model", str(workdir / "model.npz"), "--fit-style",
-                 "--frames", "0:10", "--backend", "cpu", "--out", str(workdir / "run"), "--quiet"]) == 0
+    # on by default for GIDRMBO with a single-activity model; --no-fit-style and --paper-search turn it off
+    assert main(["estimate", str(workdir / "ds"), "--model", str(workdir / "model.npz"),
+                 "--frames", f"0:{STYLE_FRAMES + 2}", "--backend", "cpu", "--out", str(workdir / "run"), "--quiet"]) == 0
     s = read_run(workdir / "run")["settings"]
-    assert s["style_frames"] == 6 and s["style_fit"]["evaluations"] > 0
+    assert s["style_frames"] == STYLE_FRAMES and s["style_fit"]["evaluations"] > 0
+    assert s["style_fit"]["frame_count"] == STYLE_FRAMES
+    for off in (["--no-fit-style"], ["--paper-search"]):
+        assert main(["estimate", str(workdir / "ds"), "--model", str(workdir / "model.npz"), *off,
+                     "--frames", f"0:{STYLE_FRAMES + 2}", "--backend", "cpu", "--out", str(workdir / "run0"),
+                     "--quiet"]) == 0
+        assert "style_frames" not in read_run(workdir / "run0")["settings"]
+        shutil.rmtree(workdir / "run0")
+    assert main(["estimate", str(workdir / "ds"), "--tracker", "pf", "--frames", "0:3", "--backend", "cpu",
+                 "--out", str(workdir / "run_pf"), "--quiet"]) == 0  # the baselines: off, no error
+    assert "style_frames" not in read_run(workdir / "run_pf")["settings"]
     assert main(["estimate", str(workdir / "ds"), "--tracker", "pf", "--fit-style", "--out",
                  str(workdir / "x"), "--quiet"]) == 2
     err = capsys.readouterr().err.strip()

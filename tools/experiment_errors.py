@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from estimator.trackers import TRACKER_NAMES, TRACKERS
+from estimator.trackers import STYLE_FRAMES, TRACKER_NAMES, TRACKERS
 from scenes import atomic
 
 TRIALS = ("walk-1", "walk-2", "walk-3", "jog-1", "jog-2")
@@ -80,7 +80,8 @@ class Settings:
     rerun_stale: bool = False  # recompute runs and models that other code made (see code_fingerprint)
     restart: bool = True  # GIDRMBO starts again by itself when it loses the body (False: the paper's algorithm)
     side_by_side: int | None = None  # runs tracked together on one scorer (None: side_by_side_default)
-    style_frames: int = 0  # GIDRMBO fits the subject's style after this many frames (0: off; --fit-style)
+    style_frames: int = STYLE_FRAMES  # GIDRMBO fits the subject's style after this many frames (0: off;
+    # --no-fit-style)
 
     @classmethod
     def quick_settings(cls, out, **kw) -> "Settings":

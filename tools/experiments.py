@@ -17,7 +17,7 @@ from tqdm.auto import tqdm
 from estimator import metrics
 from estimator import shape as shape_mod
 from estimator.activities import ActivityModel, load_model
-from estimator.trackers import DEFAULT_BUDGET, make_tracker
+from estimator.trackers import DEFAULT_BUDGET, STYLE_FRAMES, make_tracker
 from scenes import body as body_mod
 from scenes import atomic, layout
 from scenes.jsonio import integer, number, read_json
@@ -213,7 +213,7 @@ def run_estimation(dataset_dir, out, tracker: str = "gidrmbo", model_path=None, 
                    resolution=(160, 120), backend: str = "auto", subject: str | None = None, coarse: bool = True,
                    budget: int | None = None, seed: int = 0, progress: bool = True, paper_search: bool = False,
                    init: str = "truth", restart: bool | None = None, fit_shape: bool = False,
-                   style_frames: int = 0) -> Path:
+                   style_frames: int | None = None) -> Path:
     """Library entry of `gidrmbo estimate`: track a dataset, write a run directory, return its path.
 
     The scorer's body is ``subject`` (default: the dataset's subject), coarse by default. ``paper_search``
@@ -223,7 +223,9 @@ def run_estimation(dataset_dir, out, tracker: str = "gidrmbo", model_path=None, 
     GIDRMBO, except for the paper's setting, ``paper_search`` with ``init='truth'``). Measured on
     walk-1..3 (truth S1, 12 seeds, 50 frames): 36.2 -> 33.4 mm mean, worst frame 172 -> 120 mm, at 152-159
     instead of 149 evaluations per frame. ``style_frames`` > 0: GIDRMBO fits the subject's style after that
-    many frames (:class:`estimator.trackers.GIDRMBOTracker`). ``fit_shape`` fits the scorer body's bone lengths and girth to the
+    many frames (:class:`estimator.trackers.GIDRMBOTracker`); 0: off; default (None): after
+    :data:`~estimator.trackers.STYLE_FRAMES` for GIDRMBO with a single-activity model, off for the paper's
+    search (``paper_search``) and the other trackers. ``fit_shape`` fits the scorer body's bone lengths and girth to the
     first frame before tracking (:mod:`estimator.shape`): at the true pose, or with ``init='auto'`` at the pose
     the start search finds (measured on walk-1..3, truth MH scored from S1, 3 seeds, mean after frame 10:
     91.7 -> 55.6 mm; with truth S1 it costs: 35.2 -> 42.8 mm, so use it for a person built unlike ``subject``).
@@ -264,7 +266,7 @@ def _fit_body(ds, frame: int, subject: str, init: str, tracker: str, model, reso
 
 
 def _estimate(dataset_dir, out, tracker, model_path, frames, resolution, backend, subject, coarse, budget, seed,
-              progress, paper_search, init, restart, fit_shape=False, style_frames=0) -> Path:
+              progress, paper_search, init, restart, fit_shape=False, style_frames=None) -> Path:
     from render.scorer import Scorer
 
     if init not in INIT_MODES:
@@ -280,6 +282,9 @@ def _estimate(dataset_dir, out, tracker, model_path, frames, resolution, backend
     if stop - start < 2:
         raise ValueError(f"--frames: window {start}:{stop} has no frame to track after the first (needs >= 2 frames)")
     model = load_model(model_path) if model_path else None  # a GIDRM or an ActivityModel
+    if style_frames is None:  # the product's default: GIDRMBO fits the style; the paper's search does not
+        style_frames = STYLE_FRAMES if (tracker == "gidrmbo" and not paper_search
+                                        and not isinstance(model, ActivityModel)) else 0
     subj = subject or ds.subject
     body, fit = body_mod.get_body(subj, coarse=coarse), None
     if fit_shape:

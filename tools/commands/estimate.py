@@ -13,7 +13,8 @@ def estimate(args) -> int:
                          resolution=parse_resolution(args.resolution), backend=args.backend, subject=args.subject,
                          coarse=not args.full_body, budget=args.budget, seed=args.seed, progress=not args.quiet,
                          paper_search=args.paper_search, init=args.init, restart=args.restart,
-                         fit_shape=args.fit_shape, style_frames=STYLE_FRAMES if args.fit_style else 0)
+                         fit_shape=args.fit_shape,
+                         style_frames=None if args.fit_style is None else STYLE_FRAMES if args.fit_style else 0)
     r = read_run(out)
     s = r["summary"]
     if "starts" in r:
@@ -21,6 +22,10 @@ def estimate(args) -> int:
         print((f"start from the silhouettes: {first[0]['evaluations']} evaluations; " if first else "")
               + f"re-starts at frames {r['restart_frames'] or 'none'}; "
               f"{r['evaluations_per_frame_with_starts']:.0f} evaluations/frame with the starts")
+    fit = r["settings"].get("style_fit")
+    if fit:
+        print(f"style fitted after {fit['frame_count']} frames: mean F {fit['F_before']:.2f} -> {fit['F_after']:.2f}, "
+              f"{fit['evaluations']} evaluations (--no-fit-style: off)")
     if r.get("activity_accuracy") is not None:
         delays = ", ".join(f"{d['to']} {d['delay'] if d['delay'] is not None else 'never'}" for d in r["switch_delays"])
         print(f"activity right in {100 * r['activity_accuracy']:.0f} % of the frames; frames to switch: {delays}")
@@ -46,10 +51,14 @@ def register(sub) -> None:
                    help="scorer backend (auto: the fastest measured on this machine, cached)")
     p.add_argument("--subject", help="body the scorer uses (default: the dataset's subject)")
     p.add_argument("--full-body", action="store_true", help="score with the full mesh instead of the coarse one")
-    p.add_argument("--fit-style", action="store_true",
+    import argparse
+
+    p.add_argument("--fit-style", action=argparse.BooleanOptionalAction, default=None,
                    help=f"GIDRMBO fits the subject's style (a constant offset of torso lean, shoulders and elbows) "
-                        f"after {STYLE_FRAMES} frames: for a motion trained on another person's takes (measured on "
-                        f"the real jogs: 84.5 -> 62.8 mm; walks 33.8 -> 35.0)")
+                        f"after {STYLE_FRAMES} frames, for a model trained on other people's takes (measured on "
+                        f"the real jogs, 10 seeds: 85.8 -> 64.9 mm; walks of the model's own actor, 6 seeds: "
+                        f"34.5 -> 37.4); default: on for gidrmbo with a single-activity model, off with "
+                        f"--paper-search (the paper's setting)")
     p.add_argument("--fit-shape", action="store_true",
                    help="fit the scorer body's bone lengths and girth to the first frame before tracking, at its "
                         "true pose (or, with --init auto, at the pose found from the silhouettes): for a person "
@@ -63,7 +72,6 @@ def register(sub) -> None:
                    help="first pose: truth (default, the paper's) or auto (from the first frame's silhouettes alone: "
                         "their triangulated centre and a global search over the model's training poses and headings; "
                         "the tracker then starts again by itself when it loses the body)")
-    import argparse
 
     p.add_argument("--restart", action=argparse.BooleanOptionalAction, default=None,
                    help="start again from the silhouettes by itself when the body is lost (F low for several frames, "

@@ -216,9 +216,10 @@ def _common_options(e, quick: str, trackers: str, trials: str, frames: str, data
                    help="scorer backend (auto: the fastest measured on this machine, cached)")
     e.add_argument("--workers", type=int, default=1,
                    help="run the independent runs on N local Dask worker processes (default 1: in this process)")
-    e.add_argument("--fit-style", action="store_true",
+    e.add_argument("--fit-style", action=argparse.BooleanOptionalAction, default=True,
                    help="GIDRMBO fits the subject's style (a constant offset of torso lean, shoulders and elbows) "
-                        f"after {STYLE_FRAMES} frames, its cost in its evaluations (default off)")
+                        f"after {STYLE_FRAMES} frames, its cost counted in its evaluations (default: on; "
+                        "--no-restart --no-fit-style: the paper's algorithm alone)")
     e.add_argument("--side-by-side", type=int, metavar="N",
                    help="with one worker, track up to N runs of a dataset together on one scorer, their hypotheses "
                         "counted in one call (same numbers; default 16 with the gl backend, where a GPU wants large "
@@ -229,5 +230,5 @@ def _common_options(e, quick: str, trackers: str, trials: str, frames: str, data
                         "(default: reuse them, with a note)")
     e.add_argument("--restart", action=argparse.BooleanOptionalAction, default=True,
                    help="GIDRMBO starts again by itself when it loses the body, its cost counted in its evaluations "
-                        "per frame (default: on; --no-restart: the paper's algorithm alone)")
+                        "per frame (default: on; --no-restart --no-fit-style: the paper's algorithm alone)")
     e.add_argument("--quiet", action="store_true", help="no progress bars or messages")
