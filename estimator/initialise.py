@@ -144,7 +144,7 @@ class StartResult:
 
 
 def global_search(score, models, masks, cameras, pelvis_height_mm: float, params: StartParams = StartParams(),
-                  rng: np.random.Generator | None = None) -> StartResult | None:
+                  rng: np.random.Generator | None = None, offset: np.ndarray | None = None) -> StartResult | None:
     """The best pose for one frame's silhouettes ``masks`` found without any previous estimate.
 
     ``score(Y) -> F`` (n,) scores poses (n, 40) against the observed masks; ``models``: GIDRMs (one per
@@ -152,6 +152,7 @@ def global_search(score, models, masks, cameras, pelvis_height_mm: float, params
     (its joint angles, pitch and roll) is tried at every heading; the ``keep`` best (at least each model's
     best) and their left/right mirrors are refined by ``rounds`` rounds of Gaussian steps of place, height, heading and joint angles,
     each round halving the steps (the best of all is returned). None with fewer than two views seen.
+    ``offset`` (40,) is added to every training pose: the subject's style, once the tracker has fitted it.
     """
     rng = np.random.default_rng(0) if rng is None else rng
     root = root_from_silhouettes(masks, cameras, pelvis_height_mm)
@@ -160,7 +161,7 @@ def global_search(score, models, masks, cameras, pelvis_height_mm: float, params
     yaws = -np.pi + 2 * np.pi * np.arange(params.headings) / params.headings
     cands, owner = [], []
     for k, model in enumerate(models):
-        T = training_poses(model)
+        T = training_poses(model) if offset is None else layout.clip_to_limits(training_poses(model) + offset)
         n = min(len(T), params.phases_per_model(len(models)))
         T = T[np.unique(np.linspace(0, len(T) - 1, n).round().astype(int))]
         C = np.repeat(T, len(yaws), axis=0)
@@ -301,12 +302,22 @@ class SelfStartingTracker:
         if not scorer.valid.any():
             return None
         h = float(scorer.body.skeleton.subject.standing_pelvis_height)
-        res = global_search(scorer.score, self.models, observation, scorer.cameras, h, self.params, self.rng_)
+        res = global_search(scorer.score, self.models, observation, scorer.cameras, h, self.params, self.rng_,
+                            self._style_offset())
         if res is not None:
             self.start_evaluations_ += res.evaluations
             self.starts_.append({"frame": self.frame_, "evaluations": res.evaluations, "F": res.F,
                                  "reason": reason, "activity": res.model_index, "taken": True})
         return res
+
+    def _style_offset(self) -> np.ndarray | None:
+        """The inner GIDRMBO tracker's fitted style as a (40,) offset of the training poses (None: none yet)."""
+        style = getattr(self.inner, "style_", None)
+        if style is None:
+            return None
+        offset = np.zeros(layout.STATE_DIM)
+        offset[self.inner.model.pose_.slice] = style
+        return offset
 
     def _resume(self, res: StartResult) -> None:
         if hasattr(self.inner, "models"):
