@@ -159,3 +159,40 @@ def test_a_long_shadow_does_not_pull_the_track_off_the_body(workdir):
     for s in restarts:  # a re-start is taken exactly when it scores higher than the track's own step
         assert s["taken"] == (s["F"] > s["track_F"]), s
     assert res["errors_mm"].mean() < 80.0, res["errors_mm"].round()
+
+
+def test_a_restart_searches_the_training_poses_with_the_fitted_style(workdir):
+    """Once GIDRMBO has fitted the subject's style, a re-start's candidates carry it (else the search would
+    start from the training actor's arms and lose the offset at every re-start)."""
+    from estimator.gidrm import GIDRM
+    from estimator.initialise import SelfStartingTracker, global_search, training_poses
+    from estimator.trackers import STYLE_DOFS, GIDRMBOTracker
+    from render.scorer import Scorer
+    from scenes import layout
+    from scenes.body import get_body
+    from tools.dataset import open_dataset
+
+    ds = open_dataset(workdir / "ds0")
+    model = GIDRM.load(workdir / "model.npz")
+    masks = list(np.asarray(ds.silhouettes[0]))
+    offset = np.zeros(layout.STATE_DIM)
+    offset[[layout.index(n) for n in STYLE_DOFS]] = 0.2
+    seen = []
+
+    def score(Y):
+        seen.append(np.array(Y))
+        return -np.abs(Y[:, layout.POSE]).sum(axis=1)
+
+    for off in (None, offset):
+        seen.clear()
+        res = global_search(score, [model], masks, ds.cameras, 950.0, offset=off)
+        expected = training_poses(model) if off is None else layout.clip_to_limits(training_poses(model) + off)
+        first = seen[0][:, layout.POSE]  # the candidates: training poses at every heading
+        assert all(np.isclose(expected[:, layout.POSE], c).all(axis=1).any() for c in first)
+        assert res is not None and np.isfinite(res.F)
+    with Scorer(get_body("S1", coarse=True), ds.cameras, resolution=(80, 60), backend="cpu") as sc:
+        trk = SelfStartingTracker(GIDRMBOTracker(model, sc, style_frames=10), restart=True)
+        trk.init(np.asarray(ds.poses[0]))
+        assert trk._style_offset() is None  # no style fitted yet
+        trk.inner.style_ = offset[model.pose_.slice]
+        np.testing.assert_array_equal(trk._style_offset(), offset)
