@@ -1,6 +1,8 @@
 """`gidrmbo estimate`: run a tracker on a dataset against its rendered truth."""
 from __future__ import annotations
 
+import argparse
+
 from estimator.trackers import STYLE_FRAMES
 from render.backends import CHOICES as BACKEND_CHOICES
 
@@ -51,8 +53,6 @@ def register(sub) -> None:
                    help="scorer backend (auto: the fastest measured on this machine, cached)")
     p.add_argument("--subject", help="body the scorer uses (default: the dataset's subject)")
     p.add_argument("--full-body", action="store_true", help="score with the full mesh instead of the coarse one")
-    import argparse
-
     p.add_argument("--fit-style", action=argparse.BooleanOptionalAction, default=None,
                    help=f"GIDRMBO fits the subject's style (a constant offset of torso lean, shoulders and elbows) "
                         f"after {STYLE_FRAMES} frames, for a model trained on other people's takes (measured on "
