@@ -223,3 +223,25 @@ def test_injectors_compose_and_record_every_step(walk, tmp_path):
     assert [r["kind"] for r in ds.metadata["injections"]] == ["noise", "blackout"]
     clean = np.asarray(open_dataset(walk).silhouettes)
     np.testing.assert_array_equal(np.asarray(ds.silhouettes) ^ np.asarray(ds.changed), clean)
+
+
+def test_depth_is_read_block_by_block_with_the_same_cut(walk):
+    """Depth and part labels stay in the dataset (never held whole): the occluder reads the body's depth a
+    block of frames at a time, and cuts exactly what it cuts with the whole depth array in memory; with
+    no depth stored, the rendered depth is the stored one."""
+    sc = scene(walk)
+    assert not isinstance(sc.arrays["depth"], np.ndarray) and isinstance(sc.silhouettes, np.ndarray)
+    depth = np.asarray(open_dataset(walk).arrays["depth"][:])
+    lazy = inj.BodyDepth(sc, cache=3)
+    ts = [7, 1, 4, 1, 0, 6, 5]
+    np.testing.assert_array_equal(lazy[ts], depth[ts])
+    np.testing.assert_array_equal(lazy.for_cameras(slice(1, 2))[[2, 3]], depth[[2, 3]][:, 1:2])
+    assert len(lazy._frames) <= 3
+    occ = inj.Occluder("pillar", inj.OCCLUDER_SIZES["pillar"], np.tile([1500.0, 200.0], (8, 1)), 0.0)
+    cut_lazy, frac_lazy = inj.occlusion_masks(sc, [occ], inj.BodyDepth(sc), (0, 8))
+    cut_whole, frac_whole = inj.occlusion_masks(sc, [occ], depth, (0, 8))
+    assert cut_whole.any()  # the pillar is in front of the body somewhere
+    np.testing.assert_array_equal(cut_lazy, cut_whole)
+    np.testing.assert_array_equal(frac_lazy, frac_whole)
+    rendered = inj.BodyDepth(inj.replace(sc, arrays={k: v for k, v in sc.arrays.items() if k != "depth"}))
+    np.testing.assert_allclose(rendered[[0, 5]], depth[[0, 5]], atol=1e-3)

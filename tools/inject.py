@@ -103,9 +103,14 @@ class Scene:
         return replace(self, metadata=meta)
 
 
+LAZY_ARRAYS = ("depth", "parts")  # never changed by an injector: read chunk by chunk, never held whole
+
+
 def scene_from_dataset(ds) -> Scene:
-    """A :class:`Scene` of a (lazily opened or loaded) tools.dataset.Dataset; every array in memory."""
-    arrays = {k: np.asarray(v[:]) for k, v in ds.arrays.items()}
+    """A :class:`Scene` of a (lazily opened or loaded) tools.dataset.Dataset: the arrays an injector changes
+    or reads whole in memory; depth and part labels (:data:`LAZY_ARRAYS`, 5 of the 7 bytes per pixel) left
+    in the dataset, read a block of frames at a time."""
+    arrays = {k: (v if k in LAZY_ARRAYS else np.asarray(v[:])) for k, v in ds.arrays.items()}
     T, C = arrays["silhouettes"].shape[:2]
     arrays.setdefault("observed", np.ones((T, C), bool))
     arrays.setdefault("changed", np.zeros_like(arrays["silhouettes"]))
@@ -460,39 +465,77 @@ def _hit_ellipsoid(o, D, size):
         return _nearest((-b - sq) / (2 * a), (-b + sq) / (2 * a))
 
 
-def _body_depth(scene: Scene, progress: bool = False) -> np.ndarray:
-    """Camera z (mm) of the body in every view (T, C, H, W) float32, 0 off the body: the dataset's depth
-    array, else rendered (the truth body, the true cameras)."""
-    if "depth" in scene.arrays:
-        return scene.arrays["depth"]
-    from render.silhouettes import Renderer
-    from scenes.body import get_body
+class BodyDepth:
+    """Camera z (mm) of the body, 0 off the body, frames on demand: ``depth[frames]`` (a list of frame
+    indices) -> (len(frames), C, H, W) float32, ``cameras`` a slice of the views. From the dataset's depth
+    array, else rendered (the truth body, the true cameras), 16 frames per draw; the last ``cache`` frames
+    read are kept (the occluder placement scores the same few frames many times)."""
 
-    with Renderer(get_body(scene.metadata["subject"], coarse=False), list(scene.true_cameras)) as r:
-        Y = scene.arrays["poses"]
-        return np.concatenate([r.render(Y[i:i + 16], depth=True)["depth"] for i in range(0, len(Y), 16)])
+    BLOCK = 16
+
+    def __init__(self, scene: Scene, cameras: slice = slice(None), cache: int = 64):
+        self.scene, self.cameras, self.cache = scene, cameras, int(cache)
+        self._frames: dict[int, np.ndarray] = {}
+
+    def for_cameras(self, cameras: slice) -> "BodyDepth":
+        view = BodyDepth(self.scene, cameras, self.cache)
+        view._frames = self._frames  # one cache of whole frames
+        return view
+
+    def _read(self, ts: list[int]) -> None:
+        todo = [t for t in ts if t not in self._frames]
+        if not todo:
+            return
+        if "depth" in self.scene.arrays:
+            got = np.asarray(self.scene.arrays["depth"][todo])
+        else:
+            from render.silhouettes import Renderer
+            from scenes.body import get_body
+
+            Y = self.scene.arrays["poses"]
+            with Renderer(get_body(self.scene.metadata["subject"], coarse=False), list(self.scene.true_cameras)) as r:
+                got = np.concatenate([r.render(Y[todo[i:i + self.BLOCK]], depth=True)["depth"]
+                                      for i in range(0, len(todo), self.BLOCK)])
+        for t, z in zip(todo, got):
+            self._frames[t] = z
+
+    def __getitem__(self, ts) -> np.ndarray:
+        ts = [int(t) for t in ts]
+        self._read(ts)
+        out = np.stack([self._frames[t][self.cameras] for t in ts])
+        for t in list(self._frames)[:max(0, len(self._frames) - self.cache)]:  # the oldest beyond the cache
+            del self._frames[t]
+        return out
 
 
-def occlusion_masks(scene: Scene, occluders: list[Occluder], body_z: np.ndarray, frames: tuple[int, int],
+def _body_depth(scene: Scene, progress: bool = False) -> BodyDepth:
+    """The body's depth in every view, frames read on demand (:class:`BodyDepth`)."""
+    return BodyDepth(scene)
+
+
+def occlusion_masks(scene: Scene, occluders: list[Occluder], body_z, frames: tuple[int, int],
                     step: int = 1, frame_step: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """(cut (T', C, H', W') bool, occluded fraction (T', C)) over frames [a, b) every ``frame_step``, pixels
     every ``step``: silhouette pixels where an occluder is nearer to the camera than the body. A silhouette
-    pixel with no body depth (added by noise) is cut wherever an occluder covers it."""
+    pixel with no body depth (added by noise) is cut wherever an occluder covers it. ``body_z[frames]`` gives
+    the body's depth (:class:`BodyDepth`, or an array), read :attr:`BodyDepth.BLOCK` frames at a time."""
     a, b = frames
     ts = list(range(a, b, frame_step))
     sil = scene.silhouettes[ts][:, :, ::step, ::step]
-    bz = body_z[ts][:, :, ::step, ::step]
     cut = np.zeros_like(sil)
-    for c, cam in enumerate(scene.true_cameras):
-        rays = pixel_rays(cam)[::step, ::step]
-        for i, t in enumerate(ts):
-            if not scene.observed[t, c]:
-                continue
-            oz = np.full(rays.shape[:2], np.inf)
-            for occ in occluders:
-                oz = np.minimum(oz, occ.depth(cam, t, rays))
-            z = bz[i, c]
-            cut[i, c] = sil[i, c] & np.isfinite(oz) & ((z <= 0) | (oz < z))
+    rays = [pixel_rays(cam)[::step, ::step] for cam in scene.true_cameras]
+    for i0 in range(0, len(ts), BodyDepth.BLOCK):
+        block = ts[i0:i0 + BodyDepth.BLOCK]
+        bz = body_z[block][:, :, ::step, ::step]
+        for c, cam in enumerate(scene.true_cameras):
+            for j, t in enumerate(block):
+                if not scene.observed[t, c]:
+                    continue
+                oz = np.full(rays[c].shape[:2], np.inf)
+                for occ in occluders:
+                    oz = np.minimum(oz, occ.depth(cam, t, rays[c]))
+                i = i0 + j
+                cut[i, c] = sil[i, c] & np.isfinite(oz) & ((bz[j, c] <= 0) | (oz < bz[j, c]))
     area = sil.reshape(*sil.shape[:2], -1).sum(axis=2)
     frac = np.divide(cut.reshape(*cut.shape[:2], -1).sum(axis=2), area, out=np.zeros(area.shape), where=area > 0)
     return cut, frac
@@ -530,7 +573,8 @@ def auto_occluder(scene: Scene, shape: str, size: tuple, camera: int, cover: flo
     def coverage(offset: float) -> float:
         one = replace(scene, true_cameras=(cam,), arrays={
             "silhouettes": scene.silhouettes[:, camera:camera + 1], "observed": scene.observed[:, camera:camera + 1]})
-        _, frac = occlusion_masks(one, [make(offset)], body_z[:, camera:camera + 1], frames, step, fstep)
+        _, frac = occlusion_masks(one, [make(offset)], body_z.for_cameras(slice(camera, camera + 1)), frames, step,
+                                  fstep)
         return float(frac[:, 0].mean())
 
     top = coverage(0.0)
@@ -674,8 +718,10 @@ def write_scene(scene: Scene, out, source, overwrite: bool = False) -> Path:
     chunk = int(scene.metadata.get("chunk_frames", 16))
     h = hashlib.sha256(json.dumps(keep, sort_keys=True, default=str).encode())
     h.update(cameras_to_json(list(scene.cameras)).encode())
-    for name in sorted(scene.arrays):
-        h.update(np.ascontiguousarray(scene.arrays[name]).tobytes())
+    for name in sorted(scene.arrays):  # frame blocks, in order: the digest of the whole array's bytes
+        arr = scene.arrays[name]
+        for a in range(0, scene.n_frames, chunk):
+            h.update(np.ascontiguousarray(arr[a:a + chunk]).tobytes())
     A = scene.arrays
     writer = ds_mod.DatasetWriter(out, n_frames=scene.n_frames, cameras=list(scene.cameras), metadata=keep,
                                   key=h.hexdigest(), depth="depth" in A, parts="parts" in A, chunk=chunk,
@@ -714,4 +760,5 @@ def injections(ds) -> list[dict]:
 
 __all__ = ["KINDS", "NOISE_KINDS", "NOISE_STRENGTH", "OCCLUDER_SHAPES", "Scene", "Occluder", "scene_from_dataset",
            "blackout", "noise", "calibration", "occluder", "ambiguity", "mirror_iou", "shadow_mask", "apply",
-           "write_scene", "inject", "injections", "pixel_rays", "occlusion_masks", "auto_occluder"]
+           "write_scene", "inject", "injections", "pixel_rays", "occlusion_masks", "auto_occluder", "BodyDepth",
+           "LAZY_ARRAYS"]
