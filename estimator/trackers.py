@@ -130,7 +130,7 @@ class GIDRMBOTracker(_Tracker):
     (from near-monocular frames the offset made the legs swap: Experiment B 99 -> 91 %). It costs 500-1,100
     evaluations once, counted in ``evaluations``. Measured on jog-1..2 (truth S1, 10 seeds, a model of
     another subject's jog): 85.8 -> 64.9 mm at 10 frames (68.3 at 6); walk-1..3 with a model of the same
-    actor's other takes (6 seeds): 34.5 -> 37.4 mm.
+    actor's other takes (6 seeds): 34.5 -> 37.3 mm.
 
     ``keep_previous=False`` drops eq. 22 from both manifold searches: each returns the manifold's own best
     point even when the previous estimate scores higher (how :mod:`estimator.activities` asks how well a

@@ -57,7 +57,7 @@ def register(sub) -> None:
                    help=f"GIDRMBO fits the subject's style (a constant offset of torso lean, shoulders and elbows) "
                         f"after {STYLE_FRAMES} frames, for a model trained on other people's takes (measured on "
                         f"the real jogs, 10 seeds: 85.8 -> 64.9 mm; walks of the model's own actor, 6 seeds: "
-                        f"34.5 -> 37.4); default: on for gidrmbo with a single-activity model, off with "
+                        f"34.5 -> 37.3); default: on for gidrmbo with a single-activity model, off with "
                         f"--paper-search (the paper's setting)")
     p.add_argument("--fit-shape", action="store_true",
                    help="fit the scorer body's bone lengths and girth to the first frame before tracking, at its "
