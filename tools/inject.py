@@ -468,19 +468,32 @@ def _hit_ellipsoid(o, D, size):
 class BodyDepth:
     """Camera z (mm) of the body, 0 off the body, frames on demand: ``depth[frames]`` (a list of frame
     indices) -> (len(frames), C, H, W) float32, ``cameras`` a slice of the views. From the dataset's depth
-    array, else rendered (the truth body, the true cameras), 16 frames per draw; the last ``cache`` frames
-    read are kept (the occluder placement scores the same few frames many times)."""
+    array, else rendered (the truth body, the true cameras; one renderer, opened on first use, until
+    :meth:`release`), 16 frames per draw; the last ``cache`` frames read are kept (the occluder placement
+    scores the same few frames many times)."""
 
     BLOCK = 16
 
     def __init__(self, scene: Scene, cameras: slice = slice(None), cache: int = 64):
         self.scene, self.cameras, self.cache = scene, cameras, int(cache)
         self._frames: dict[int, np.ndarray] = {}
+        self._renderer = [None]  # shared with the camera views
 
     def for_cameras(self, cameras: slice) -> "BodyDepth":
         view = BodyDepth(self.scene, cameras, self.cache)
-        view._frames = self._frames  # one cache of whole frames
+        view._frames, view._renderer = self._frames, self._renderer  # one cache of whole frames, one renderer
         return view
+
+    def release(self) -> None:
+        if self._renderer[0] is not None:
+            self._renderer[0].release()
+            self._renderer[0] = None
+
+    def __enter__(self) -> "BodyDepth":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
 
     def _read(self, ts: list[int]) -> None:
         todo = [t for t in ts if t not in self._frames]
@@ -489,13 +502,15 @@ class BodyDepth:
         if "depth" in self.scene.arrays:
             got = np.asarray(self.scene.arrays["depth"][todo])
         else:
-            from render.silhouettes import Renderer
-            from scenes.body import get_body
+            if self._renderer[0] is None:
+                from render.silhouettes import Renderer
+                from scenes.body import get_body
 
+                self._renderer[0] = Renderer(get_body(self.scene.metadata["subject"], coarse=False),
+                                             list(self.scene.true_cameras))
             Y = self.scene.arrays["poses"]
-            with Renderer(get_body(self.scene.metadata["subject"], coarse=False), list(self.scene.true_cameras)) as r:
-                got = np.concatenate([r.render(Y[todo[i:i + self.BLOCK]], depth=True)["depth"]
-                                      for i in range(0, len(todo), self.BLOCK)])
+            got = np.concatenate([self._renderer[0].render(Y[todo[i:i + self.BLOCK]], depth=True)["depth"]
+                                  for i in range(0, len(todo), self.BLOCK)])
         for t, z in zip(todo, got):
             self._frames[t] = z
 
@@ -506,11 +521,6 @@ class BodyDepth:
         for t in list(self._frames)[:max(0, len(self._frames) - self.cache)]:  # the oldest beyond the cache
             del self._frames[t]
         return out
-
-
-def _body_depth(scene: Scene, progress: bool = False) -> BodyDepth:
-    """The body's depth in every view, frames read on demand (:class:`BodyDepth`)."""
-    return BodyDepth(scene)
 
 
 def occlusion_masks(scene: Scene, occluders: list[Occluder], body_z, frames: tuple[int, int],
@@ -594,7 +604,7 @@ def auto_occluder(scene: Scene, shape: str, size: tuple, camera: int, cover: flo
 
 def occluder(scene: Scene, shape: str = "pillar", size=None, position=None, velocity=(0.0, 0.0), yaw_deg: float = 0.0,
              place: str = "position", camera=None, cover: float = 0.25, distance: float = 0.5, follow: bool = False,
-             frames=None, seed: int = 0, progress: bool = False) -> Scene:
+             frames=None, seed: int = 0) -> Scene:
     """3-D occluder(s) cut the silhouettes where they stand in front of the body (depth test per pixel).
 
     ``place="position"``: one ``shape`` at floor ``position`` (x, y) mm moving at ``velocity`` (mm/s).
@@ -612,39 +622,36 @@ def occluder(scene: Scene, shape: str = "pillar", size=None, position=None, velo
     seed = _seed(seed)
     a, b = frame_range(frames, scene.n_frames)
     fps = float(scene.metadata.get("fps", 30.0))
-    body_z = None
-    if place == "position":
-        if position is None or len(position) != 2 or not all(np.isfinite(float(v)) for v in position):
-            raise ValueError(f"--position: expected X,Y on the floor in mm, got {position!r}")
-        if len(velocity) != 2 or not all(np.isfinite(float(v)) for v in velocity):
-            raise ValueError(f"--velocity: expected VX,VY in mm/s, got {velocity!r}")
-        T = scene.n_frames
-        path = np.asarray(position, float) + np.arange(T)[:, None] / fps * np.asarray(velocity, float)
-        occs = [Occluder(shape, size, path, np.deg2rad(float(yaw_deg)))]
-        placement = {"place": "position", "velocity_mm_s": [float(v) for v in velocity]}
-    elif place == "auto":
-        cover = _in_range(cover, 0.0, 1.0, "--cover", "the fraction of the body to cover")
-        distance = _in_range(distance, 0.05, 0.95, "--distance", "the fraction of the way from the camera to the body")
-        cams = camera_indices(camera, scene, "--camera")
-        body_z = _body_depth(scene, progress)
-        occs, placement = [], {"place": "auto", "cover": cover, "distance": distance, "follow": bool(follow),
-                               "per_camera": {}}
-        for k, c in enumerate(cams):
-            occ, offset, top = auto_occluder(scene, shape, size, c, cover, distance, follow, (a, b), body_z,
-                                             side=1.0 if k % 2 == 0 else -1.0)
-            occs.append(occ)
-            placement["per_camera"][scene.camera_names[c]] = {"offset_mm": offset, "max_cover": top}
-    else:
-        raise ValueError(f"--place: expected 'position' or 'auto', got {place!r}")
-    for occ in occs:
-        for cam in scene.true_cameras:
-            for t in range(a, b):
-                if occ.contains(cam.center, t):
-                    raise ValueError(f"--position: the {shape} at ({occ.path[t][0]:.0f}, {occ.path[t][1]:.0f}) mm "
-                                     f"contains camera {cam.name} (frame {t}); place it away from the cameras")
-    if body_z is None:
-        body_z = _body_depth(scene, progress)
-    cut, frac = occlusion_masks(scene, occs, body_z, (a, b))
+    with BodyDepth(scene) as body_z:  # read or rendered on demand, its renderer released at the end
+        if place == "position":
+            if position is None or len(position) != 2 or not all(np.isfinite(float(v)) for v in position):
+                raise ValueError(f"--position: expected X,Y on the floor in mm, got {position!r}")
+            if len(velocity) != 2 or not all(np.isfinite(float(v)) for v in velocity):
+                raise ValueError(f"--velocity: expected VX,VY in mm/s, got {velocity!r}")
+            T = scene.n_frames
+            path = np.asarray(position, float) + np.arange(T)[:, None] / fps * np.asarray(velocity, float)
+            occs = [Occluder(shape, size, path, np.deg2rad(float(yaw_deg)))]
+            placement = {"place": "position", "velocity_mm_s": [float(v) for v in velocity]}
+        elif place == "auto":
+            cover = _in_range(cover, 0.0, 1.0, "--cover", "the fraction of the body to cover")
+            distance = _in_range(distance, 0.05, 0.95, "--distance", "the fraction of the way from the camera to the body")
+            cams = camera_indices(camera, scene, "--camera")
+            occs, placement = [], {"place": "auto", "cover": cover, "distance": distance, "follow": bool(follow),
+                                   "per_camera": {}}
+            for k, c in enumerate(cams):
+                occ, offset, top = auto_occluder(scene, shape, size, c, cover, distance, follow, (a, b), body_z,
+                                                 side=1.0 if k % 2 == 0 else -1.0)
+                occs.append(occ)
+                placement["per_camera"][scene.camera_names[c]] = {"offset_mm": offset, "max_cover": top}
+        else:
+            raise ValueError(f"--place: expected 'position' or 'auto', got {place!r}")
+        for occ in occs:
+            for cam in scene.true_cameras:
+                for t in range(a, b):
+                    if occ.contains(cam.center, t):
+                        raise ValueError(f"--position: the {shape} at ({occ.path[t][0]:.0f}, {occ.path[t][1]:.0f}) mm "
+                                         f"contains camera {cam.name} (frame {t}); place it away from the cameras")
+        cut, frac = occlusion_masks(scene, occs, body_z, (a, b))
     sil = scene.silhouettes.copy()
     sil[a:b] &= ~cut
     out = scene.with_silhouettes(sil)
