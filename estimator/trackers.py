@@ -22,6 +22,7 @@ import numpy as np
 
 from estimator import resampling
 from estimator.local_search import coordinate_ascent
+from render.scorer import observed_masks
 from scenes import rootmotion
 from estimator.mbo import MBOParams, mbo_search
 from scenes import layout
@@ -273,7 +274,9 @@ class GIDRMBOTracker(_Tracker):
         self.y_ = y
         self.history_.append({"F": float(F_y), "evaluations": self.evaluations})
         if self.style_frames and self.style_ is None and self.scorer.valid.all():  # frames every camera sees
-            self._style_frames.append((self._observation, y.copy()))
+            # kept at the scorer's resolution: the fit observes each frame again for every offset it tries
+            masks, _ = observed_masks(self._observation, self.scorer.cameras, self.scorer.resolution)
+            self._style_frames.append((list(masks), y.copy()))
             if len(self._style_frames) >= self.style_frames:
                 y = self._fit_style()
         return y.copy()
