@@ -133,6 +133,14 @@ class GIDRMBOTracker(_Tracker):
     another subject's jog): 85.8 -> 64.9 mm at 10 frames (68.3 at 6); walk-1..3 with a model of the same
     actor's other takes (6 seeds): 34.5 -> 37.3 mm.
 
+    ``predict_pose`` (default on): each frame starts from the pose the learned dynamics predict for it,
+    f(mean GPDM step from g(previous pose)) plus the style, instead of the previous frame's pose. The root
+    search scores the new place with that pose, and the pose search takes it as its previous estimate
+    (eq. 22, and the latent point it tries), its linear search still centred on the previous pose's training
+    frame. With the previous pose the root search judged a new place by a body one frame behind: on a jog at
+    2.8 m/s the estimate trailed the truth by 20-66 mm all along. Measured (truth S1, style fit on): jog-1..2
+    over 20 seeds 68.3 -> 57.0 mm, walk-1..3 over 12 seeds 37.3 -> 31.1 mm.
+
     ``keep_previous=False`` drops eq. 22 from both manifold searches: each returns the manifold's own best
     point even when the previous estimate scores higher (how :mod:`estimator.activities` asks how well a
     manifold explains a frame); it also saves one evaluation per search.
@@ -141,9 +149,10 @@ class GIDRMBOTracker(_Tracker):
     def __init__(self, model, scorer, params: MBOParams = MBOParams(), h_bar: int = 8,
                  sigma_fine: np.ndarray | None = None, seed: int = 0, fps: float | None = None,
                  h_root: int = 8, sigma_root: np.ndarray | None = None, anchor: str = "data",
-                 keep_previous: bool = True, swap_check: bool = True, style_frames: int = 0):
+                 keep_previous: bool = True, swap_check: bool = True, style_frames: int = 0,
+                 predict_pose: bool = True):
         super().__init__(scorer, seed)
-        self.swap_check = bool(swap_check)
+        self.swap_check, self.predict_pose = bool(swap_check), bool(predict_pose)
         self.style_frames = int(style_frames)
         if self.style_frames < 0:
             raise ValueError(f"style_frames: expected a number of frames >= 0, got {style_frames}")
@@ -241,9 +250,24 @@ class GIDRMBOTracker(_Tracker):
             y[sub.slice] = np.atleast_2d(sub.inverse_transform(sub.next_latent(x)))[0]
         return y
 
+    def _predicted_pose(self, y: np.ndarray) -> np.ndarray:
+        """The pose sub-vector the pose GPDM predicts one frame after ``y``'s: f(mean step from g(pose)), with
+        the style carried (see ``predict_pose``)."""
+        sub = self.model.pose_
+        style = 0.0 if self.style_ is None else self.style_
+        x = np.atleast_2d(sub.transform(y[sub.slice] - style))
+        y_next = np.atleast_2d(sub.inverse_transform(sub.next_latent(x)))[0] + style
+        return np.clip(y_next, layout.LOWER[sub.slice], layout.UPPER[sub.slice])
+
     def _update(self) -> np.ndarray:
         y = self.y_.copy()
         F_y = None
+        pose = self.model.pose_
+        i_pose = None  # the pose's linear search centre: the previous pose's training frame
+        if self.anchor == "data" and not pose.relative:
+            i_pose = pose.nearest_frame(y[pose.slice] if self.style_ is None else y[pose.slice] - self.style_)
+        if self.predict_pose and not pose.relative:
+            y[pose.slice] = self._predicted_pose(y)
         for sub in (self.model.root_, self.model.pose_):
             sl = sub.slice
 
@@ -260,7 +284,7 @@ class GIDRMBOTracker(_Tracker):
             if sub.relative:
                 f, x_prev = self._root_step(self.y_[sl]), self.x_step_
             if self.anchor == "data":
-                i_star = sub.nearest_frame(self.m_step_ if sub.relative else (y[sl] if style is None else y[sl] - style))
+                i_star = sub.nearest_frame(self.m_step_) if sub.relative else i_pose
             y[sl], F_y, _ = mbo_search(objective, f, g, sub.X_, y[sl],
                                        self.params, self.rng_, F_prev=F_y if self.keep_previous else -np.inf,
                                        lengths=sub.lengths_,
@@ -681,7 +705,7 @@ def make_tracker(name: str, scorer, model=None, budget: int | None = None, seed:
         if model is None:
             raise ValueError("--model: the gidrmbo tracker needs a trained GIDRM model (gidrmbo train)")
         tk = {k: opts.pop(k) for k in ("h_bar", "sigma_fine", "h_root", "sigma_root", "anchor", "swap_check",
-                                       "style_frames")
+                                       "style_frames", "predict_pose")
               if k in opts}
         if hasattr(model, "make_tracker"):  # an ActivityModel: GIDRMBO on each manifold, switching by score
             return model.make_tracker(scorer, seed=seed, fps=fps, params=MBOParams(**opts), **tk)

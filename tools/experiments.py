@@ -29,7 +29,7 @@ from tools.sources import parse_window
 
 # GIDRMBO's search as the paper has it: the linear search centred by eq. 15 on g(previous estimate), all 16
 # closing samples in the full space (eq. 23), no root-only ones; 149 evaluations per frame like the defaults
-PAPER_SEARCH = {"anchor": "latent", "h_root": 0, "h_bar": 16, "swap_check": False}
+PAPER_SEARCH = {"anchor": "latent", "h_root": 0, "h_bar": 16, "swap_check": False, "predict_pose": False}
 INIT_MODES = ("truth", "auto")  # the first pose: from the truth (the paper's) or from the silhouettes alone
 READ_BLOCK = 32  # frames of silhouettes decoded at once while tracking (a Zarr chunk holds several frames)
 
