@@ -152,10 +152,14 @@ class MultiActivityTracker:
         # no left/right swap sample here: measured on the 15 fps mixed scene, activity right in 78 % of the
         # frames with it against 89 % without (a standing body believed turning); equal at 30 fps (87 %)
         tracker_opts = {"swap_check": False, **tracker_opts}
+        # the probes start from the pose the full searches start from (predict_pose): with it on for one
+        # and off for the other, single seeds of the mixed scene lost the body for 30-61 frames
         self.trackers = [GIDRMBOTracker(m, scorer, seed=seed + 101 * k, fps=fps, **tracker_opts)
                          for k, m in enumerate(self.models)]
         self.probe_trackers = [GIDRMBOTracker(m, scorer, params=probe_params, h_bar=0, h_root=0, keep_previous=False,
-                                              seed=seed + 101 * k + 53, fps=fps) for k, m in enumerate(self.models)]
+                                              seed=seed + 101 * k + 53, fps=fps,
+                                              predict_pose=tracker_opts.get("predict_pose", True))
+                             for k, m in enumerate(self.models)]
 
     @property
     def evaluations(self) -> int:

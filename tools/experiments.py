@@ -317,6 +317,9 @@ def _estimate(dataset_dir, out, tracker, model_path, frames, resolution, backend
                 "init": init, "restart": restart}
     if fit is not None:
         settings["shape_fit"] = fit
+    if tracker == "gidrmbo":  # where each frame's search starts (off in the paper's setting)
+        inner = getattr(trk, "inner", trk)
+        settings["predict_pose"] = bool(getattr(inner, "trackers", [inner])[0].predict_pose)
     if style_frames:
         inner = getattr(trk, "inner", trk)
         settings["style_frames"] = int(style_frames)
