@@ -125,10 +125,10 @@ class StartParams:
     def keep_per_model(self, n_models: int) -> int:
         return max(1, self.keep // max(1, n_models))
 
-    def evaluations(self, models) -> int:
-        """Objective evaluations of one start over ``models`` (GIDRMs)."""
+    def evaluations(self, models, extra: int = 0) -> int:
+        """Objective evaluations of one start over ``models`` (GIDRMs), with ``extra`` more starts refined."""
         n = sum(min(len(m.pose_.X_), self.phases_per_model(len(models))) for m in models) * self.headings
-        kept = self.keep_per_model(len(models)) * len(models)
+        kept = self.keep_per_model(len(models)) * len(models) + int(extra)
         return int(n + 2 * kept * (1 + self.rounds * self.samples))
 
 
@@ -144,7 +144,8 @@ class StartResult:
 
 
 def global_search(score, models, masks, cameras, pelvis_height_mm: float, params: StartParams = StartParams(),
-                  rng: np.random.Generator | None = None, offset: np.ndarray | None = None) -> StartResult | None:
+                  rng: np.random.Generator | None = None, offset: np.ndarray | None = None,
+                  extra: np.ndarray | None = None, extra_model: int = 0) -> StartResult | None:
     """The best pose for one frame's silhouettes ``masks`` found without any previous estimate.
 
     ``score(Y) -> F`` (n,) scores poses (n, 40) against the observed masks; ``models``: GIDRMs (one per
@@ -153,6 +154,9 @@ def global_search(score, models, masks, cameras, pelvis_height_mm: float, params
     best) and their left/right mirrors are refined by ``rounds`` rounds of Gaussian steps of place, height, heading and joint angles,
     each round halving the steps (the best of all is returned). None with fewer than two views seen.
     ``offset`` (40,) is added to every training pose: the subject's style, once the tracker has fitted it.
+    ``extra`` (k, 40): more starts for the refinement (with their mirrors), moved over the floor to the
+    silhouettes' centre, of model ``extra_model``: a re-start passes the track's own estimate, whose heading
+    and gait phase the search over training frames may miss (a jog after a blackout).
     """
     rng = np.random.default_rng(0) if rng is None else rng
     root = root_from_silhouettes(masks, cameras, pelvis_height_mm)
@@ -177,8 +181,13 @@ def global_search(score, models, masks, cameras, pelvis_height_mm: float, params
     per_model = params.keep_per_model(len(models))
     best = np.concatenate([np.flatnonzero(owner == k)[np.argsort(-F[owner == k])[:per_model]]
                            for k in range(len(models))])
-    starts = np.vstack([C[best], layout.mirror(C[best])])
-    start_owner = np.concatenate([owner[best], owner[best]])
+    starts, start_owner = C[best], owner[best]
+    if extra is not None and len(extra):
+        E = layout.clip_to_limits(np.atleast_2d(np.asarray(extra, dtype=np.float64)).copy())
+        E[:, 0:2] = root[0:2]
+        starts, start_owner = np.vstack([starts, E]), np.concatenate([start_owner, np.full(len(E), int(extra_model))])
+    starts = np.vstack([starts, layout.mirror(starts)])
+    start_owner = np.concatenate([start_owner, start_owner])
     Fs = np.asarray(score(starts), dtype=np.float64)
     evals += len(starts)
     sigma = np.full(layout.STATE_DIM, params.sigma_joint)
@@ -241,7 +250,13 @@ class SelfStartingTracker:
     interface as every tracker: ``init(y0)`` (a known first pose, no start search), ``start(observation)
     -> y0`` (the first frame's pose from its silhouettes), ``step(observation) -> y``, ``evaluations``
     (the inner tracker's plus every start's), ``history_``; ``starts_``: one dict per (re-)start with its
-    frame, evaluations, F and reason ('start', 'F', 'offset').
+    frame, evaluations, F and reason ('start', 'F', 'offset', 'gap').
+
+    ``track_start`` (default on): the search at once after a blackout (reason 'gap') also refines the track's
+    own estimate of that frame, moved to the silhouettes' centre, beside the best training frames (98
+    evaluations more). After a 15-frame blackout the training frames at 12 headings put a jogger (another
+    person's jog model) in a worse basin than the coasted track's heading and phase: F -18 against -11 for
+    the unoccluded track. A track that is lost (reasons 'F', 'offset') is not a start worth refining.
 
     Re-starts are paid from the budget: one is made only while the evaluations so far, plus a start's
     cost (:meth:`StartParams.evaluations`), stay within ``budget_factor`` x the default GIDRMBO budget per frame (149) over the
@@ -250,8 +265,9 @@ class SelfStartingTracker:
 
     def __init__(self, inner, params: StartParams = StartParams(), lost: LostTrack | None = None,
                  restart: bool = True, seed: int = 0, budget_factor: float = 1.5, horizon: int = 10,
-                 gap_frames: int = 5, offset_mute: int = 30):
+                 gap_frames: int = 5, offset_mute: int = 30, track_start: bool = True):
         self.inner, self.params, self.restart, self.seed = inner, params, bool(restart), seed
+        self.track_start = bool(track_start)
         self.gap_frames, self.offset_mute = int(gap_frames), int(offset_mute)
         self.budget_factor, self.horizon = float(budget_factor), int(horizon)
         # the default GIDRMBO budget per frame: the (current activity's) full search
@@ -296,14 +312,15 @@ class SelfStartingTracker:
         self.offset_muted_until_ = 0  # frame until which the offset test is off
         self.lost.reset()
 
-    def _search(self, observation, reason: str) -> StartResult | None:
+    def _search(self, observation, reason: str, track_y: np.ndarray | None = None) -> StartResult | None:
         scorer = self.inner.scorer
         scorer.observe(observation)
         if not scorer.valid.any():
             return None
         h = float(scorer.body.skeleton.subject.standing_pelvis_height)
         res = global_search(scorer.score, self.models, observation, scorer.cameras, h, self.params, self.rng_,
-                            self._style_offset())
+                            self._style_offset(), extra=None if track_y is None else track_y[None],
+                            extra_model=int(getattr(self.inner, "active_", 0)))
         if res is not None:
             self.start_evaluations_ += res.evaluations
             self.starts_.append({"frame": self.frame_, "evaluations": res.evaluations, "F": res.F,
@@ -326,9 +343,9 @@ class SelfStartingTracker:
             self.inner.resume(res.y)
         self.lost.reset()
 
-    def _affordable(self) -> bool:
+    def _affordable(self, extra: int = 0) -> bool:
         """Whether a re-start (costing what the last start cost) keeps the run within its budget."""
-        cost = self.params.evaluations(self.models)
+        cost = self.params.evaluations(self.models, extra=extra)
         allowed = self.budget_factor * self.base_per_frame_ * (self.frame_ + self.horizon)
         return self.evaluations + cost <= allowed
 
@@ -357,10 +374,11 @@ class SelfStartingTracker:
             centre = silhouette_centre(observation, self.inner.scorer.cameras)
             offset = None if centre is None else float(np.linalg.norm(y[0:2] - centre[0:2]))
         lost = self.lost.update(F, offset)
-        if (lost or gap >= self.gap_frames > 0) and self._affordable():
+        reason = ("offset" if self.lost.far >= self.lost.offset_patience else "F") if lost else "gap"
+        with_track = self.track_start and reason == "gap"
+        if (lost or gap >= self.gap_frames > 0) and self._affordable(extra=int(with_track)):
             # after a blackout of gap_frames or more the body has moved on unseen: search at once
-            reason = ("offset" if self.lost.far >= self.lost.offset_patience else "F") if lost else "gap"
-            res = self._search(observation, reason)
+            res = self._search(observation, reason, track_y=y if with_track else None)
             taken = res is not None and (F is None or res.F > F)
             if res is not None:
                 self.starts_[-1].update(taken=bool(taken), track_F=None if F is None else float(F))
