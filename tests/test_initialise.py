@@ -196,3 +196,34 @@ def test_a_restart_searches_the_training_poses_with_the_fitted_style(workdir):
         assert trk._style_offset() is None  # no style fitted yet
         trk.inner.style_ = offset[model.pose_.slice]
         np.testing.assert_array_equal(trk._style_offset(), offset)
+
+
+def test_a_gap_search_refines_the_tracks_own_estimate_too(workdir):
+    """The search after a blackout also refines the track's estimate, moved to the silhouettes' centre:
+    with a score that rewards only that pose's heading and joints, the result comes from it (the training
+    frames at 12 headings do not hold that heading), and it costs StartParams.evaluations(extra=1)."""
+    from estimator.gidrm import GIDRM
+    from estimator.initialise import StartParams, global_search, root_from_silhouettes
+    from scenes import layout
+    from tools.dataset import open_dataset
+
+    ds = open_dataset(workdir / "ds0")
+    model = GIDRM.load(workdir / "model.npz")
+    masks = list(np.asarray(ds.silhouettes[4]))
+    track_y = np.asarray(ds.poses[4], dtype=np.float64).copy()
+    track_y[layout.YAW] = 0.13  # between the searched headings (every 30 degrees)
+    track_y[0:2] += [400.0, -300.0]  # the coasted place, off the body
+    centre = root_from_silhouettes(masks, ds.cameras, 950.0)
+    n = [0]
+
+    def score(Y):
+        n[0] += len(Y)
+        return -np.abs(Y[:, 3:] - track_y[3:]).sum(axis=1) - np.linalg.norm(Y[:, 0:2] - centre[0:2], axis=1) / 100
+
+    plain = global_search(score, [model], masks, ds.cameras, 950.0, rng=np.random.default_rng(0))
+    n[0] = 0
+    res = global_search(score, [model], masks, ds.cameras, 950.0, rng=np.random.default_rng(0),
+                        extra=track_y[None])
+    assert n[0] == res.evaluations == StartParams().evaluations([model], extra=1)
+    assert res.F >= -1e-9 and plain.F < -0.1, (res.F, plain.F)  # the track's estimate, at the centre, wins
+    assert abs(res.y[layout.YAW] - 0.13) < 0.05 and np.linalg.norm(res.y[0:2] - centre[0:2]) < 100.0
