@@ -66,13 +66,9 @@ def test_the_predicted_pose_carries_the_style(walk_model):
 
 
 @pytest.fixture(scope="module")
-def jog(tmp_path_factory):
-    """The real jog-1 (2.8 m/s, 94 mm a frame) and a model of CMU subject 2's jog."""
-    d = tmp_path_factory.mktemp("predict_jog")
-    assert main(["generate", "--scene", "jog-1", "--frames", "24", "--fps", "30", "--resolution", "320x240",
-                 "--out", str(d / "ds"), "--quiet"]) == 0
-    assert main(["train", "--scene", "jog-train-cmu", "--fps", "30", "--out", str(d / "model.npz"), "--quiet"]) == 0
-    return d
+def jog(real_jog):
+    """The real jog-1 (2.8 m/s, 94 mm a frame) and a model of CMU subject 2's jog (conftest.real_jog)."""
+    return real_jog
 
 
 def _pelvis_height_offset(jog, predict_pose, seed):
@@ -123,14 +119,14 @@ def test_the_paper_search_starts_from_the_previous_pose(walk_model):
 
 
 @needs_takes
-def test_estimate_records_where_the_search_starts(jog):
+def test_estimate_records_where_the_search_starts(jog, tmp_path):
     from tools.experiments import read_run
 
     for opts, expected in (([], True), (["--paper-search"], False)):
-        out = jog / f"run{len(opts)}"
+        out = tmp_path / f"run{len(opts)}"
         assert main(["estimate", str(jog / "ds"), "--model", str(jog / "model.npz"), *opts, "--frames", "0:3",
                      "--backend", "cpu", "--out", str(out), "--quiet"]) == 0
         assert read_run(out)["settings"]["predict_pose"] is expected
     assert main(["estimate", str(jog / "ds"), "--tracker", "pf", "--frames", "0:3", "--backend", "cpu",
-                 "--out", str(jog / "run_pf"), "--quiet"]) == 0
-    assert "predict_pose" not in read_run(jog / "run_pf")["settings"]
+                 "--out", str(tmp_path / "run_pf"), "--quiet"]) == 0
+    assert "predict_pose" not in read_run(tmp_path / "run_pf")["settings"]

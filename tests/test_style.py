@@ -16,13 +16,9 @@ needs_takes = pytest.mark.skipif(
 
 
 @pytest.fixture(scope="module")
-def workdir(tmp_path_factory):
-    """The real jog-1 (DeepMimic's jog) and a model of CMU subject 2's jog: another person's style."""
-    d = tmp_path_factory.mktemp("style")
-    assert main(["generate", "--scene", "jog-1", "--frames", "24", "--fps", "30", "--resolution", "320x240",
-                 "--out", str(d / "ds"), "--quiet"]) == 0
-    assert main(["train", "--scene", "jog-train-cmu", "--fps", "30", "--out", str(d / "model.npz"), "--quiet"]) == 0
-    return d
+def workdir(real_jog):
+    """The real jog-1 and a model of CMU subject 2's jog (conftest.real_jog)."""
+    return real_jog
 
 
 def _track(workdir, style_frames, seed):
