@@ -154,8 +154,10 @@ def register(sub) -> None:
     p.add_argument("--max-frames", type=int, default=None,
                    help="at most this many training frames in all, whole cycles spread evenly over every source "
                         "(default: tools.training.DEFAULT_MAX_FRAMES; 0: no limit)")
-    p.add_argument("--fps", type=float, default=30.0, help="resample every source to this frame rate (default 30; "
-                                                           "track data at the same rate)")
+    p.add_argument("--fps", type=float, default=30.0,
+                   help="resample every source to this frame rate (default 30, also for data at 15 or 60 fps: "
+                        "a 30 fps model tracked real walks at 15 and 60 fps better than models trained at "
+                        "those rates)")
     p.add_argument("--frames", type=int, help="frames to generate for --scene (default: the scene's own)")
     p.add_argument("--subject", default="S1", help="subject for --scene and imported takes (default S1)")
     p.add_argument("--root", choices=("relative", "absolute"), default="relative",
