@@ -374,20 +374,23 @@ class SelfStartingTracker:
             centre = silhouette_centre(observation, self.inner.scorer.cameras)
             offset = None if centre is None else float(np.linalg.norm(y[0:2] - centre[0:2]))
         lost = self.lost.update(F, offset)
+        if not (lost or gap >= self.gap_frames > 0):
+            return y
+        # lost, or after a blackout of gap_frames or more (the body has moved on unseen): search at once
         reason = ("offset" if self.lost.far >= self.lost.offset_patience else "F") if lost else "gap"
         with_track = self.track_start and reason == "gap"
-        if (lost or gap >= self.gap_frames > 0) and self._affordable(extra=int(with_track)):
-            # after a blackout of gap_frames or more the body has moved on unseen: search at once
-            res = self._search(observation, reason, track_y=y if with_track else None)
-            taken = res is not None and (F is None or res.F > F)
-            if res is not None:
-                self.starts_[-1].update(taken=bool(taken), track_F=None if F is None else float(F))
-            if taken:
-                self._resume(res)
-                y = res.y.copy()
-            elif reason == "offset":
-                # the silhouettes' centre is off the body (a shadow, a second blob): a search placed there
-                # scores worse than the track, so stop trusting the centre for a while
-                self.offset_muted_until_ = self.frame_ + self.offset_mute
-            self.lost.reset()
+        if not self._affordable(extra=int(with_track)):
+            return y
+        res = self._search(observation, reason, track_y=y if with_track else None)
+        taken = res is not None and (F is None or res.F > F)
+        if res is not None:
+            self.starts_[-1].update(taken=bool(taken), track_F=None if F is None else float(F))
+        if taken:
+            self._resume(res)
+            y = res.y.copy()
+        elif reason == "offset":
+            # the silhouettes' centre is off the body (a shadow, a second blob): a search placed there
+            # scores worse than the track, so stop trusting the centre for a while
+            self.offset_muted_until_ = self.frame_ + self.offset_mute
+        self.lost.reset()
         return y

@@ -109,8 +109,7 @@ def test_the_paper_search_starts_from_the_previous_pose(walk_model):
     from tools.experiments import PAPER_SEARCH
 
     assert GIDRMBOTracker(walk_model, _NoScorer()).predict_pose
-    opts = {k: v for k, v in PAPER_SEARCH.items()}
-    assert not make_tracker("gidrmbo", _NoScorer(), walk_model, **opts).predict_pose
+    assert not make_tracker("gidrmbo", _NoScorer(), walk_model, **PAPER_SEARCH).predict_pose
     # several activities: the probes start where the full searches start, either way
     acts = ActivityModel({"a": walk_model, "b": walk_model})
     for on in (True, False):
