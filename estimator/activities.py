@@ -6,11 +6,12 @@
   GIDRM header, and each GIDRM's arrays under ``<activity>/``; no pickle. :func:`load_model` reads either
   kind of model file, so single-GIDRM files keep loading everywhere.
 - :class:`MultiActivityTracker`: one GIDRMBO tracker per activity. Each frame the current activity's
-  tracker runs its full search; ``probes`` neighbours (in turn) run a small search (``probe_params``) from
-  the same previous estimate. The frame's estimate is the best-scoring of these (a mix by score); the
-  belief switches to a neighbour once its probe has beaten the current manifold's F by more than
-  ``margin`` in ``switch_after`` of its probes in a row. Every tracker goes on from the frame's estimate.
-  ``activities_``: the activity believed in, per frame.
+  tracker runs its full search; ``probes`` neighbours (in turn) run a small search (``probe_params``), the
+  current manifold's own probe from the previous estimate. The frame's estimate is the best-scoring of
+  these (a mix by score). The belief switches to a neighbour once the evidence for it, its probes' F
+  advantage over the current manifold's probe summed over frames and never below zero (a CUSUM), reaches
+  ``evidence``. Every tracker goes on from the frame's estimate. ``activities_``: the activity believed
+  in, per frame.
 """
 from __future__ import annotations
 
@@ -26,9 +27,10 @@ from scenes import atomic, layout
 
 FORMAT = "gidrmbo-activities"
 FORMAT_VERSION = 1
-# a probe: the linear search's 5 knots only, one round of 6 Boltzmann samples, no eq. 22, no root-only or
-# fine-tuning samples: 2 x 12 = 24 evaluations
-PROBE_PARAMS = MBOParams(n_ls=0, n_lns=6, rounds=1)
+# a probe: the linear search's 5 knots only, one round of 4 Boltzmann samples, no eq. 22 (2 x 10), then
+# PROBE_ROOT samples of the root's place and heading alone, no fine-tuning: 24 evaluations
+PROBE_PARAMS = MBOParams(n_ls=0, n_lns=4, rounds=1)
+PROBE_ROOT = 4
 
 
 class ActivityModel:
@@ -132,23 +134,43 @@ class MultiActivityTracker:
     """GIDRMBO over several activity manifolds (see the module docstring).
 
     ``model``: an :class:`ActivityModel`; ``probes``: neighbours probed per frame (taken in turn);
-    ``probe_params``: their search (:data:`PROBE_PARAMS`, 24 evaluations each); ``margin`` (F units) and
-    ``switch_after`` (probes in a row) the switching rule. For ``settle`` frames after a (re-)start, whose
-    activity comes from one frame's silhouettes, every other activity is probed each frame and one win
-    switches. ``tracker_opts`` go to every activity's full
-    :class:`GIDRMBOTracker`. Interface of every tracker (``init``, ``step``, ``evaluations``, ``history_``)
-    plus ``resume(y, y_before=None, activity=None)``, ``models`` and ``activities_``.
+    ``probe_params`` and ``probe_root``: their search (:data:`PROBE_PARAMS` and :data:`PROBE_ROOT` root-only
+    samples, 24 evaluations each). Switching:
+
+    - ``evidence`` (F units): a neighbour b is switched to once S_b >= ``evidence``, where after each of
+      its probes S_b = max(0, S_b + F_b - F_current) (F_current: the current manifold's probe that frame).
+      Two probes that win by 0.5 switch, as one that wins by 1.0 does; S_b is never below zero, so a
+      manifold that lost for a while is not held back.
+    - warm probes: a neighbour's probe goes on from its own last probe (made within ``warm_frames``
+      frames), unless that scored more than ``warm_gap`` below the current manifold's probe; otherwise it
+      starts from the frame's previous estimate. A manifold then gets a few frames to fit a body that
+      another manifold is tracking, instead of one small search from the other's pose.
+    - for ``settle`` frames after a (re-)start, whose activity comes from one frame's silhouettes, every
+      other activity is probed each frame and one win by ``margin`` switches.
+
+    Measured on the `mixed` scene (30 fps, ``--init auto``, tracker seeds 0-11), against the rule before
+    (two probe wins by 0.5 in a row, probes from the previous estimate without root samples): the right
+    activity in 92.8 % of the frames (worst run 89.8 %) against 87.0 % (70.6 %), the longest switch 7
+    frames against 34 (and one run that never switched), 14.5 mm against 26.2 (worst run 17.7 against 68.6).
+    Without the probes' root samples: 89.0 % and 32 frames (a standing manifold's probe could not turn
+    to the heading a turning track had left the body at); without the warm probes: 90.6 %, 27.4 mm.
+
+    ``tracker_opts`` go to every activity's full :class:`GIDRMBOTracker`. Interface of every tracker
+    (``init``, ``step``, ``evaluations``, ``history_``) plus ``resume(y, y_before=None, activity=None)``,
+    ``models`` and ``activities_``.
     """
 
     def __init__(self, model: ActivityModel, scorer, seed: int = 0, fps: float | None = None, probes: int = 1,
-                 probe_params: MBOParams = PROBE_PARAMS, margin: float = 0.5, switch_after: int = 2,
-                 settle: int = 5, **tracker_opts):
+                 probe_params: MBOParams = PROBE_PARAMS, probe_root: int = PROBE_ROOT, evidence: float = 1.0,
+                 warm_gap: float = 3.0, warm_frames: int = 2,
+                 margin: float = 0.5, settle: int = 5, **tracker_opts):
         self.model, self.scorer, self.seed = model, scorer, seed
-        self.settle = int(settle)
         self.models = model.models
-        self.n_probes, self.margin, self.switch_after = int(probes), float(margin), int(switch_after)
-        if self.n_probes < 0 or self.switch_after < 1:
-            raise ValueError(f"probes >= 0 and switch_after >= 1 expected, got {probes}, {switch_after}")
+        self.n_probes, self.evidence, self.margin, self.settle = int(probes), float(evidence), float(margin), int(settle)
+        self.warm_gap, self.warm_frames = float(warm_gap), int(warm_frames)
+        if self.n_probes < 0 or not self.evidence > 0 or int(probe_root) < 0:
+            raise ValueError(f"probes >= 0, evidence > 0 and probe_root >= 0 expected, got {probes}, {evidence}, "
+                             f"{probe_root}")
         # no left/right swap sample here: measured on the 15 fps mixed scene, activity right in 78 % of the
         # frames with it against 89 % without (a standing body believed turning); equal at 30 fps (87 %)
         tracker_opts = {"swap_check": False, **tracker_opts}
@@ -156,10 +178,10 @@ class MultiActivityTracker:
         # and off for the other, single seeds of the mixed scene lost the body for 30-61 frames
         self.trackers = [GIDRMBOTracker(m, scorer, seed=seed + 101 * k, fps=fps, **tracker_opts)
                          for k, m in enumerate(self.models)]
-        self.probe_trackers = [GIDRMBOTracker(m, scorer, params=probe_params, h_bar=0, h_root=0, keep_previous=False,
-                                              seed=seed + 101 * k + 53, fps=fps,
+        self.probe_trackers = [GIDRMBOTracker(m, scorer, params=probe_params, h_bar=0, h_root=int(probe_root),
+                                              keep_previous=False, seed=seed + 101 * k + 53, fps=fps,
                                               predict_pose=tracker_opts.get("predict_pose", True))
-                             for k, m in enumerate(self.models)]
+                               for k, m in enumerate(self.models)]
 
     @property
     def evaluations(self) -> int:
@@ -193,26 +215,39 @@ class MultiActivityTracker:
         self.history_ = []
         self.active_ = self.nearest_activity(self.y_)
         self.activities_ = [self.activity_]  # frame 0's
-        self.wins_ = np.zeros(len(self.models), int)
-        self.turn_, self.settling_ = 0, 0
+        self.turn_, self.frame_ = 0, 0
+        self._forget(settle=0)
+
+    def _forget(self, settle: int) -> None:
+        """A (re-)start: no evidence for any neighbour, no warm probes."""
+        self.evidence_ = np.zeros(len(self.models))
+        self.warm_: dict = {}  # activity -> (frame, its probe's pose, the pose it started from, its F, F current)
+        self.settling_ = int(settle)
 
     def resume(self, y, y_before=None, activity: int | None = None) -> None:
         """Go on from ``y`` (a re-start) in ``activity`` (index; default the nearest by pose)."""
         self.active_ = self.nearest_activity(y) if activity is None else int(activity)
         self.trackers[self.active_].resume(y, y_before)
         self.y_, self.y_before_ = np.asarray(y, dtype=np.float64).copy(), y_before
-        self.wins_[:] = 0
-        self.settling_ = self.settle
+        self._forget(settle=self.settle)
         self.activities_[-1] = self.activity_  # the belief of the frame it re-started at
 
     def _probe(self, k: int, observation, y_prev, y_before) -> tuple[float, np.ndarray]:
-        """Activity k's own best fit of this frame (its probe from the last estimate): (F, pose)."""
+        """Activity k's own best fit of this frame, from its own recent probe (warm) or from the last
+        estimate: (F, pose)."""
         probe = self.probe_trackers[k]
-        probe.resume(y_prev, y_before)
+        warm = self.warm_.get(k) if k != self.active_ else None
+        if warm is not None and self.frame_ - warm[0] <= self.warm_frames and warm[3] >= warm[4] - self.warm_gap:
+            probe.resume(warm[1], warm[2])
+        else:
+            probe.resume(y_prev, y_before)
+        start = probe.y_.copy()
         y = probe.step(observation)
+        self._probe_start = start
         return float(probe.history_[-1]["F"]), y
 
     def step(self, observation) -> np.ndarray:
+        self.frame_ += 1
         a = self.active_
         full = self.trackers[a]
         y_prev, y_before = self.y_, self.y_before_
@@ -220,30 +255,35 @@ class MultiActivityTracker:
         F = full.history_[-1].get("F")
         best, probed = (F, y, a), {}
         settling = self.settling_ > 0
-        nb = [k for k in range(len(self.models)) if k != a] if settling else self.model.neighbours(a)
-        n_probes, switch_after = (len(nb), 1) if settling else (self.n_probes, self.switch_after)
         self.settling_ = max(0, self.settling_ - 1)
-        if F is not None and nb and n_probes:  # observed: the current manifold's probe against its neighbours'
+        nb = [k for k in range(len(self.models)) if k != a] if settling else self.model.neighbours(a)
+        if F is not None and nb and self.n_probes:  # observed: the current manifold's probe against its neighbours'
+            n_probes = len(nb) if settling else min(self.n_probes, len(nb))
             Fa, ya = self._probe(a, observation, y_prev, y_before)
             probed[self.model.names[a]] = Fa
             if Fa > best[0]:
                 best = (Fa, ya, a)
-            for j in range(min(n_probes, len(nb))):
+            switch = None
+            for j in range(n_probes):
                 b = nb[(self.turn_ + j) % len(nb)]
                 Fb, yb = self._probe(b, observation, y_prev, y_before)
+                self.warm_[b] = (self.frame_, yb.copy(), self._probe_start, Fb, Fa)
                 probed[self.model.names[b]] = Fb
-                self.wins_[b] = self.wins_[b] + 1 if Fb > Fa + self.margin else 0
+                if not settling:
+                    self.evidence_[b] = max(0.0, self.evidence_[b] + Fb - Fa)
+                won = Fb > Fa + self.margin if settling else self.evidence_[b] >= self.evidence
+                if won and (switch is None or self.evidence_[b] > self.evidence_[switch]):
+                    switch = b
                 if Fb > best[0]:
                     best = (Fb, yb, b)
             self.turn_ += 1
             y = best[1]
             if best[1] is not full.y_:
                 full.resume(y, y_prev)
-            switch = [b for b in nb if self.wins_[b] >= switch_after]
-            if switch:
-                b = max(switch, key=lambda k: self.wins_[k])
-                self.trackers[b].resume(y, y_prev)
-                self.active_, self.wins_[:] = b, 0
+            if switch is not None:
+                self.trackers[switch].resume(y, y_prev)
+                self.active_ = switch
+                self.evidence_[:] = 0.0  # the other manifolds' warm probes stay
         self.y_before_, self.y_ = y_prev, y.copy()
         self.history_.append({"F": None if best[0] is None else float(best[0]), "evaluations": self.evaluations,
                               "activity": self.activity_, "observed": F is not None, "F_current": F,

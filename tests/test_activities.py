@@ -77,9 +77,13 @@ def test_the_tracker_switches_within_10_frames_of_each_change(workdir):
     delays = doc["switch_delays"]
     assert [d["to"] for d in delays] == ["stand", "turn", "jog"]
     assert all(d["delay"] is not None and d["delay"] <= 10 for d in delays), delays
-    assert doc["activity_accuracy"] >= 0.8
-    # the budget: the current manifold's full search and the probes
-    assert doc["evaluations_per_frame"] <= 1.5 * 149
+    assert doc["activity_accuracy"] >= 0.85
+    # the budget: a frame's full search and probes within 1.5x GIDRMBO's 149, and the re-starts paid from the
+    # rest (SelfStartingTracker lets them run ahead of 1.5x by at most 10 frames' worth)
+    per_frame = np.asarray(doc["evaluations"][1:])
+    assert np.median(per_frame) <= 1.5 * 149
+    frames = len(per_frame)
+    assert doc["evaluations_per_frame_with_starts"] <= 1.5 * 149 * (frames + 10) / frames
     report = workdir / "report"
     assert main(["report", str(out), "--out", str(report), "--overlay-frames", "2"]) == 0
     assert (report / "activities.png").stat().st_size > 1000
@@ -116,3 +120,24 @@ def test_a_scene_source_takes_its_own_seed(workdir, capsys):
         err = capsys.readouterr().err.strip()
         assert "--scene" in err and "NAME@SEED" in err and "\n" not in err
     assert not (workdir / "y.npz").exists()
+
+
+def test_a_standing_body_tracked_as_turning_is_soon_believed_standing(workdir):
+    """The turning manifold holds a standing body well enough; the standing one must still win it back (its
+    probes go on from their own last fit, and turn to the heading the other manifold left the body at)."""
+    from estimator.activities import load_model
+    from render.scorer import Scorer
+    from scenes import body as body_mod
+    from tools.dataset import open_dataset
+
+    ds, model = open_dataset(workdir / "mixed"), load_model(workdir / "act.npz")
+    segs = {s["activity"]: s for s in ds.metadata["motion_meta"]["activity_segments"]}
+    start = segs["stand"]["start"] + 3
+    with Scorer(body_mod.get_body("S1", coarse=True), ds.cameras, resolution=(160, 120), backend="cpu") as scorer:
+        for seed in (0, 1):
+            trk = model.make_tracker(scorer, seed=seed, fps=ds.fps, settle=0)  # believed turning, as after a switch
+            trk.init(ds.poses[start])
+            trk.resume(ds.poses[start], activity=model.index("turn"))
+            for t in range(start + 1, start + 13):
+                trk.step(list(np.asarray(ds.silhouettes[t])))
+            assert "stand" in trk.activities_[-6:], (seed, trk.activities_)
