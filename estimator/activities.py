@@ -154,6 +154,9 @@ class MultiActivityTracker:
     frames against 34 (and one run that never switched), 14.5 mm against 26.2 (worst run 17.7 against 68.6).
     Without the probes' root samples: 89.0 % and 32 frames (a standing manifold's probe could not turn
     to the heading a turning track had left the body at); without the warm probes: 90.6 %, 27.4 mm.
+    (These before the turn-around sample, ``turn_check``, which the full searches here use instead of the
+    left/right swap: over 36 runs on three draws of the scene it took the mean from 19.6 to 17.6 mm and
+    the worst run from 133.9 to 59.1 mm, a standing body a re-start had put facing backwards.)
 
     ``tracker_opts`` go to every activity's full :class:`GIDRMBOTracker`. Interface of every tracker
     (``init``, ``step``, ``evaluations``, ``history_``) plus ``resume(y, y_before=None, activity=None)``,
@@ -173,7 +176,9 @@ class MultiActivityTracker:
                              f"{probe_root}")
         # no left/right swap sample here: measured on the 15 fps mixed scene, activity right in 78 % of the
         # frames with it against 89 % without (a standing body believed turning); equal at 30 fps (87 %)
-        tracker_opts = {"swap_check": False, **tracker_opts}
+        # a turn-around sample instead: a re-start can put a standing body facing backwards (see
+        # GIDRMBOTracker's turn_check)
+        tracker_opts = {"swap_check": False, "turn_check": True, **tracker_opts}
         # the probes start from the pose the full searches start from (predict_pose): with it on for one
         # and off for the other, single seeds of the mixed scene lost the body for 30-61 frames
         self.trackers = [GIDRMBOTracker(m, scorer, seed=seed + 101 * k, fps=fps, **tracker_opts)

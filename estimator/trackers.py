@@ -96,6 +96,15 @@ class _Tracker(ABC):
         return np.asarray(self.scorer.score(Y), dtype=np.float64)
 
 
+def turned_around(y) -> np.ndarray:
+    """The pose (40,) whose silhouettes look most like y's from the other side: turned by pi about the
+    vertical through the pelvis, legs and arms swapped (:func:`scenes.layout.mirror`). Front and back of a
+    standing body are told apart mostly by its feet and bent elbows."""
+    out = layout.mirror(y)
+    out[layout.YAW] += np.pi
+    return layout.clip_to_limits(out)
+
+
 class GIDRMBOTracker(_Tracker):
     """GIDRMBO (spec section 3). ``model`` is a fitted :class:`estimator.gidrm.GIDRM`.
 
@@ -122,6 +131,12 @@ class GIDRMBOTracker(_Tracker):
     whose legs went the wrong way round is put right as soon as the silhouettes prefer the other way.
     Measured with re-starts on: the legs right way round on the ambiguous frames of walk-1..3 (8 seeds)
     94.3 -> 97.5 %; walk-1..3 and jog-1..2 (12 seeds) 33.4 -> 33.2 mm and 84.2 -> 86.4 mm (seed noise).
+
+    ``turn_check`` (default off; on in :class:`estimator.activities.MultiActivityTracker`): the next
+    fine-tuning sample is the estimate turned around (:func:`turned_around`), so a body that a re-start put
+    facing backwards is turned back as soon as the silhouettes prefer it. Standing or turning on the spot,
+    front and back differ only in the feet and elbows: on the `mixed` scene one run of 36 stood facing
+    backwards after a re-start (F -9 against -2 the right way round) until it jogged away, 133.9 mm.
 
     ``style_frames`` (default 0 here: off; the CLI and experiments use :data:`STYLE_FRAMES`): after that many
     tracked frames that every camera sees, fit the subject's *style*, a constant offset of the joints in
@@ -150,9 +165,9 @@ class GIDRMBOTracker(_Tracker):
                  sigma_fine: np.ndarray | None = None, seed: int = 0, fps: float | None = None,
                  h_root: int = 8, sigma_root: np.ndarray | None = None, anchor: str = "data",
                  keep_previous: bool = True, swap_check: bool = True, style_frames: int = 0,
-                 predict_pose: bool = True):
+                 predict_pose: bool = True, turn_check: bool = False):
         super().__init__(scorer, seed)
-        self.swap_check, self.predict_pose = bool(swap_check), bool(predict_pose)
+        self.swap_check, self.predict_pose, self.turn_check = bool(swap_check), bool(predict_pose), bool(turn_check)
         self.style_frames = int(style_frames)
         if self.style_frames < 0:
             raise ValueError(f"style_frames: expected a number of frames >= 0, got {style_frames}")
@@ -174,15 +189,21 @@ class GIDRMBOTracker(_Tracker):
     def evaluations_per_frame(self) -> int:
         return 2 * self.params.evaluations_per_call() - (1 if self.keep_previous else 2) + self.h_bar + self.h_root
 
-    def _refine(self, y: np.ndarray, F_y: float, n: int, sigma: np.ndarray, swap: bool = False
-                ) -> tuple[np.ndarray, float]:
+    def _refine(self, y: np.ndarray, F_y: float, n: int, sigma: np.ndarray, swap: bool = False,
+                turn: bool = False) -> tuple[np.ndarray, float]:
         """Best of y and n samples from N(y, diag(sigma^2)) (clipped to the limits); with ``swap`` the
-        first of the n is y's left/right mirror instead (legs and arms swapped, the root kept)."""
+        first of the n is y's left/right mirror instead (legs and arms swapped, the root kept), with
+        ``turn`` the next one y turned around (:func:`turned_around`). ``self.turned_`` says whether the
+        turned-around sample won."""
         samples = layout.clip_to_limits(y + self.rng_.normal(size=(n, layout.STATE_DIM)) * sigma)
+        k_turn = int(bool(swap)) if turn and n > int(bool(swap)) else None
         if swap and n:
             samples[0] = layout.mirror(y)
+        if k_turn is not None:
+            samples[k_turn] = turned_around(y)
         Fs = self._score(samples)
         j = int(np.argmax(Fs))
+        self.turned_ = bool(Fs[j] > F_y and j == k_turn)
         return (samples[j], float(Fs[j])) if Fs[j] > F_y else (y, F_y)
 
     @property
@@ -291,10 +312,12 @@ class GIDRMBOTracker(_Tracker):
                                        cyclic=sub.gpdm_.cyclic, x_prev=x_prev, i_star=i_star)
             if sub.name == "root" and self.h_root:  # the free correction of place and heading
                 y, F_y = self._refine(y, F_y, self.h_root, self.sigma_root)
+        self.turned_ = False
         if self.h_bar:
-            y, F_y = self._refine(y, F_y, self.h_bar, self.sigma_fine, swap=self.swap_check)
-        if self._relative:
-            self._observe_step(self.y_[layout.ROOT], y[layout.ROOT])
+            y, F_y = self._refine(y, F_y, self.h_bar, self.sigma_fine, swap=self.swap_check, turn=self.turn_check)
+        if self._relative:  # after a turn-around the step is from the previous estimate turned around too
+            prev = turned_around(self.y_) if self.turned_ else self.y_
+            self._observe_step(prev[layout.ROOT], y[layout.ROOT])
         self.y_ = y
         self.history_.append({"F": float(F_y), "evaluations": self.evaluations})
         if self.style_frames and self.style_ is None and self.scorer.valid.all():  # frames every camera sees

@@ -141,3 +141,41 @@ def test_a_standing_body_tracked_as_turning_is_soon_believed_standing(workdir):
             for t in range(start + 1, start + 13):
                 trk.step(list(np.asarray(ds.silhouettes[t])))
             assert "stand" in trk.activities_[-6:], (seed, trk.activities_)
+
+
+def test_a_standing_body_put_facing_backwards_is_turned_back():
+    """Front and back of a standing body look alike; the activity tracker's turn-around sample turns a track
+    that a re-start left facing backwards the right way round (without it, it stays backwards)."""
+    from estimator.trackers import turned_around
+    from scenes import layout
+
+    y = np.zeros(layout.STATE_DIM)
+    y[layout.YAW], y[layout.index("l_knee.flexion")] = 3.0, 0.4
+    back = turned_around(y)
+    assert abs(layout.wrap_angle(back[layout.YAW] - (3.0 - np.pi))) < 1e-12
+    assert back[layout.index("r_knee.flexion")] == 0.4 and back[layout.index("l_knee.flexion")] == 0.0
+    np.testing.assert_allclose(turned_around(back), y, atol=1e-12)
+
+
+def test_the_activity_tracker_turns_a_backwards_standing_track_round(workdir):
+    from estimator.activities import load_model
+    from estimator.trackers import turned_around
+    from render.scorer import Scorer
+    from scenes import body as body_mod
+    from scenes import layout
+    from tools.dataset import open_dataset
+
+    ds, model = open_dataset(workdir / "mixed"), load_model(workdir / "act.npz")
+    segs = {s["activity"]: s for s in ds.metadata["motion_meta"]["activity_segments"]}
+    start = segs["stand"]["start"] + 5
+    off = {}
+    with Scorer(body_mod.get_body("S1", coarse=True), ds.cameras, resolution=(160, 120), backend="cpu") as scorer:
+        for turn_check in (True, False):
+            trk = model.make_tracker(scorer, seed=0, fps=ds.fps, settle=0, turn_check=turn_check)
+            y0 = turned_around(ds.poses[start])
+            trk.init(y0)
+            trk.resume(y0, activity=model.index("stand"))
+            for t in range(start + 1, start + 9):
+                y = trk.step(list(np.asarray(ds.silhouettes[t])))
+            off[turn_check] = abs(np.degrees(layout.wrap_angle(y[layout.YAW] - ds.poses[start + 8][layout.YAW])))
+    assert off[True] < 30 and off[False] > 150, off
