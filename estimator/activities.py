@@ -237,9 +237,9 @@ class MultiActivityTracker:
         self._forget(settle=self.settle)
         self.activities_[-1] = self.activity_  # the belief of the frame it re-started at
 
-    def _probe(self, k: int, observation, y_prev, y_before) -> tuple[float, np.ndarray]:
+    def _probe(self, k: int, observation, y_prev, y_before) -> tuple[float, np.ndarray, np.ndarray]:
         """Activity k's own best fit of this frame, from its own recent probe (warm) or from the last
-        estimate: (F, pose)."""
+        estimate: (F, pose, the pose it started from)."""
         probe = self.probe_trackers[k]
         warm = self.warm_.get(k) if k != self.active_ else None
         if warm is not None and self.frame_ - warm[0] <= self.warm_frames and warm[3] >= warm[4] - self.warm_gap:
@@ -248,8 +248,7 @@ class MultiActivityTracker:
             probe.resume(y_prev, y_before)
         start = probe.y_.copy()
         y = probe.step(observation)
-        self._probe_start = start
-        return float(probe.history_[-1]["F"]), y
+        return float(probe.history_[-1]["F"]), y, start
 
     def step(self, observation) -> np.ndarray:
         self.frame_ += 1
@@ -264,15 +263,15 @@ class MultiActivityTracker:
         nb = [k for k in range(len(self.models)) if k != a] if settling else self.model.neighbours(a)
         if F is not None and nb and self.n_probes:  # observed: the current manifold's probe against its neighbours'
             n_probes = len(nb) if settling else min(self.n_probes, len(nb))
-            Fa, ya = self._probe(a, observation, y_prev, y_before)
+            Fa, ya, _ = self._probe(a, observation, y_prev, y_before)
             probed[self.model.names[a]] = Fa
             if Fa > best[0]:
                 best = (Fa, ya, a)
             switch = None
             for j in range(n_probes):
                 b = nb[(self.turn_ + j) % len(nb)]
-                Fb, yb = self._probe(b, observation, y_prev, y_before)
-                self.warm_[b] = (self.frame_, yb.copy(), self._probe_start, Fb, Fa)
+                Fb, yb, start = self._probe(b, observation, y_prev, y_before)
+                self.warm_[b] = (self.frame_, yb.copy(), start, Fb, Fa)
                 probed[self.model.names[b]] = Fb
                 if not settling:
                     self.evidence_[b] = max(0.0, self.evidence_[b] + Fb - Fa)
