@@ -226,7 +226,7 @@ class MultiActivityTracker:
     def _forget(self, settle: int) -> None:
         """A (re-)start: no evidence for any neighbour, no warm probes."""
         self.evidence_ = np.zeros(len(self.models))
-        self.warm_: dict = {}  # activity -> (frame, its probe's pose, the pose it started from, its F, F current)
+        self.warm_: dict = {}  # activity -> (frame, its probe's pose, the pose that probe started from)
         self.settling_ = int(settle)
 
     def resume(self, y, y_before=None, activity: int | None = None) -> None:
@@ -242,7 +242,7 @@ class MultiActivityTracker:
         estimate: (F, pose, the pose it started from)."""
         probe = self.probe_trackers[k]
         warm = self.warm_.get(k) if k != self.active_ else None
-        if warm is not None and self.frame_ - warm[0] <= self.warm_frames and warm[3] >= warm[4] - self.warm_gap:
+        if warm is not None and self.frame_ - warm[0] <= self.warm_frames:
             probe.resume(warm[1], warm[2])
         else:
             probe.resume(y_prev, y_before)
@@ -271,7 +271,10 @@ class MultiActivityTracker:
             for j in range(n_probes):
                 b = nb[(self.turn_ + j) % len(nb)]
                 Fb, yb, start = self._probe(b, observation, y_prev, y_before)
-                self.warm_[b] = (self.frame_, yb.copy(), start, Fb, Fa)
+                if Fb >= Fa - self.warm_gap:  # close enough to the current manifold to go on from
+                    self.warm_[b] = (self.frame_, yb.copy(), start)
+                else:
+                    self.warm_.pop(b, None)
                 probed[self.model.names[b]] = Fb
                 if not settling:
                     self.evidence_[b] = max(0.0, self.evidence_[b] + Fb - Fa)

@@ -190,11 +190,11 @@ class GIDRMBOTracker(_Tracker):
         return 2 * self.params.evaluations_per_call() - (1 if self.keep_previous else 2) + self.h_bar + self.h_root
 
     def _refine(self, y: np.ndarray, F_y: float, n: int, sigma: np.ndarray, swap: bool = False,
-                turn: bool = False) -> tuple[np.ndarray, float]:
+                turn: bool = False) -> tuple[np.ndarray, float, bool]:
         """Best of y and n samples from N(y, diag(sigma^2)) (clipped to the limits); with ``swap`` the
         first of the n is y's left/right mirror instead (legs and arms swapped, the root kept), with
-        ``turn`` the next one y turned around (:func:`turned_around`). ``self.turned_`` says whether the
-        turned-around sample won."""
+        ``turn`` the next one y turned around (:func:`turned_around`). Returns the pose, its F and whether
+        the turned-around sample won."""
         samples = layout.clip_to_limits(y + self.rng_.normal(size=(n, layout.STATE_DIM)) * sigma)
         k_turn = int(bool(swap)) if turn and n > int(bool(swap)) else None
         if swap and n:
@@ -203,8 +203,9 @@ class GIDRMBOTracker(_Tracker):
             samples[k_turn] = turned_around(y)
         Fs = self._score(samples)
         j = int(np.argmax(Fs))
-        self.turned_ = bool(Fs[j] > F_y and j == k_turn)
-        return (samples[j], float(Fs[j])) if Fs[j] > F_y else (y, F_y)
+        if Fs[j] > F_y:
+            return samples[j], float(Fs[j]), j == k_turn
+        return y, F_y, False
 
     @property
     def _relative(self) -> bool:
@@ -311,12 +312,13 @@ class GIDRMBOTracker(_Tracker):
                                        lengths=sub.lengths_,
                                        cyclic=sub.gpdm_.cyclic, x_prev=x_prev, i_star=i_star)
             if sub.name == "root" and self.h_root:  # the free correction of place and heading
-                y, F_y = self._refine(y, F_y, self.h_root, self.sigma_root)
-        self.turned_ = False
+                y, F_y, _ = self._refine(y, F_y, self.h_root, self.sigma_root)
+        turned = False
         if self.h_bar:
-            y, F_y = self._refine(y, F_y, self.h_bar, self.sigma_fine, swap=self.swap_check, turn=self.turn_check)
+            y, F_y, turned = self._refine(y, F_y, self.h_bar, self.sigma_fine, swap=self.swap_check,
+                                          turn=self.turn_check)
         if self._relative:  # after a turn-around the step is from the previous estimate turned around too
-            prev = turned_around(self.y_) if self.turned_ else self.y_
+            prev = turned_around(self.y_) if turned else self.y_
             self._observe_step(prev[layout.ROOT], y[layout.ROOT])
         self.y_ = y
         self.history_.append({"F": float(F_y), "evaluations": self.evaluations})

@@ -143,9 +143,8 @@ def test_a_standing_body_tracked_as_turning_is_soon_believed_standing(workdir):
             assert "stand" in trk.activities_[-6:], (seed, trk.activities_)
 
 
-def test_a_standing_body_put_facing_backwards_is_turned_back():
-    """Front and back of a standing body look alike; the activity tracker's turn-around sample turns a track
-    that a re-start left facing backwards the right way round (without it, it stays backwards)."""
+def test_turned_around_turns_by_pi_swaps_the_sides_and_is_its_own_inverse():
+    """The turn-around sample's pose: heading + pi, legs and arms swapped; twice is the identity."""
     from estimator.trackers import turned_around
     from scenes import layout
 
@@ -158,6 +157,8 @@ def test_a_standing_body_put_facing_backwards_is_turned_back():
 
 
 def test_the_activity_tracker_turns_a_backwards_standing_track_round(workdir):
+    """Front and back of a standing body look alike; the turn-around sample turns a track that a re-start
+    left facing backwards the right way round (without it, it stays backwards)."""
     from estimator.activities import load_model
     from estimator.trackers import turned_around
     from render.scorer import Scorer
